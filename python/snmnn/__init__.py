@@ -1,0 +1,5 @@
+"""snmnn: spectrally normalised memory neuron networks for GPS-denied multirotors."""
+
+from snmnn._core import TrainingError, __version__
+
+__all__ = ["TrainingError", "__version__"]

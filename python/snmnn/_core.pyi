@@ -1,0 +1,5 @@
+"""Type stubs of the compiled core, snmnn._core."""
+
+__version__: str
+
+class TrainingError(RuntimeError): ...

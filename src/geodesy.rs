@@ -1,0 +1,1 @@
+//! WGS-84 geodesy (see SPEC §5).

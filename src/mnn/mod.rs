@@ -1,0 +1,1 @@
+//! The memory neuron network.

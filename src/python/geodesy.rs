@@ -1,0 +1,7 @@
+//! Python bindings for this topic of the core.
+
+use pyo3::prelude::*;
+
+pub(crate) fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+    Ok(())
+}

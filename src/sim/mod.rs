@@ -1,0 +1,1 @@
+//! The quadrotor simulator (see SPEC §7).

@@ -1,0 +1,1 @@
+//! Spectral norms by power iteration.
