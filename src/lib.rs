@@ -16,4 +16,3 @@ pub mod spectral;
 mod python;
 
 pub use error::{Error, Result};
-

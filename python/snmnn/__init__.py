@@ -2,5 +2,6 @@
 
 from snmnn._core import TrainingError, __version__
 from snmnn.logs import FlightLog, LogError
+from snmnn.mnn import SNMNN
 
-__all__ = ["FlightLog", "LogError", "TrainingError", "__version__"]
+__all__ = ["SNMNN", "FlightLog", "LogError", "TrainingError", "__version__"]

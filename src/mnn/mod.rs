@@ -1,1 +1,318 @@
-//! The memory neuron network.
+//! The memory neuron network (SPEC §2) with optional spectral normalisation.
+//!
+//! Levels l = 0..L carry neurons (level 0 is the input, level L the output);
+//! weight layers l = 1..L map level l-1 to level l. Every neuron of every
+//! level has one memory neuron:
+//!
+//! ```text
+//! r^l_k = a^l * n^l_{k-1} + (1 - a^l) * r^l_{k-1}          l = 0..L-1
+//! n^l_k = phi_l(W^l n^{l-1}_k + Q^l r^{l-1}_k + b^l)        l = 1..L
+//! r^L_k = a^L * y_{k-1} + (1 - a^L) * r^L_{k-1}
+//! y_k   = n^L_k + c * r^L_k                                 (output memory, optional)
+//! ```
+//!
+//! phi is tanh for hidden levels and the identity at the output. All memory
+//! starts at zero at the start of a segment.
+
+mod params;
+mod train;
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::error::{Error, Result};
+use crate::rng::Rng;
+pub use crate::spectral::NormMode;
+use crate::spectral::{self, PowerIteration};
+
+pub use params::Params;
+
+/// Power-iteration steps used at least once at initialisation (SPEC §2, as
+/// torch's `spectral_norm`).
+pub const INIT_POWER_ITERATIONS: usize = 15;
+/// Upper limit of the initial power iteration. Fifteen steps are not enough
+/// for a freshly drawn 100 x 11 matrix, whose top singular values are close
+/// together (Marchenko-Pastur): the estimate is then low by ~0.2 % and the
+/// "exact" rescaling overshoots the bound by as much. So initialisation
+/// iterates on until the estimate is stationary to 1e-13 (typically a few
+/// hundred steps, once); every later update uses `power_iterations` steps.
+pub const INIT_MAX_POWER_ITERATIONS: usize = 5000;
+
+/// Architecture and normalisation of a network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MnnConfig {
+    /// Number of inputs N_0.
+    pub n_inputs: usize,
+    /// Number of outputs N_L.
+    pub n_outputs: usize,
+    /// Hidden level widths N_1..N_{L-1} (may be empty: L = 1).
+    pub hidden: Vec<usize>,
+    /// Lipschitz bound gamma; each W and Q is held at spectral norm
+    /// gamma^(1/L). `None` is the plain MNN.
+    pub gamma: Option<f64>,
+    /// Exact rescaling or clipping.
+    pub norm: NormMode,
+    /// Power-iteration steps per update (>= 1).
+    pub power_iterations: usize,
+    /// Whether y_k = n^L_k + c * r^L_k (true) or y_k = n^L_k (false).
+    pub output_memory: bool,
+    /// Seed of initialisation and of segment shuffling.
+    pub seed: u64,
+}
+
+impl MnnConfig {
+    /// Level widths N_0..N_L.
+    pub fn sizes(&self) -> Vec<usize> {
+        let mut s = Vec::with_capacity(self.hidden.len() + 2);
+        s.push(self.n_inputs);
+        s.extend_from_slice(&self.hidden);
+        s.push(self.n_outputs);
+        s
+    }
+
+    /// Number of weight layers L.
+    pub fn n_layers(&self) -> usize {
+        self.hidden.len() + 1
+    }
+
+    /// Target spectral norm per matrix, gamma^(1/L), if normalised.
+    pub fn target_norm(&self) -> Option<f64> {
+        self.gamma.map(|g| g.powf(1.0 / self.n_layers() as f64))
+    }
+
+    /// Checks every field; the error names the offending argument.
+    pub fn validate(&self) -> Result<()> {
+        if self.n_inputs == 0 {
+            return Err(Error::invalid("n_inputs", "must be >= 1"));
+        }
+        if self.n_outputs == 0 {
+            return Err(Error::invalid("n_outputs", "must be >= 1"));
+        }
+        if let Some(i) = self.hidden.iter().position(|&h| h == 0) {
+            return Err(Error::invalid(
+                "hidden",
+                format!("layer widths must be >= 1, hidden[{i}] = 0"),
+            ));
+        }
+        if let Some(g) = self.gamma {
+            if !(g.is_finite() && g > 0.0) {
+                return Err(Error::invalid(
+                    "gamma",
+                    format!("must be a positive finite number or None, got {g}"),
+                ));
+            }
+        }
+        if self.power_iterations == 0 {
+            return Err(Error::invalid("power_iterations", "must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
+/// One weight layer l (maps level l-1 to level l) with its power iterations.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Layer {
+    pub(crate) w: DMatrix<f64>,
+    pub(crate) q: DMatrix<f64>,
+    pub(crate) b: DVector<f64>,
+    pub(crate) pi_w: PowerIteration,
+    pub(crate) pi_q: PowerIteration,
+}
+
+/// Memory and activations of the network between steps (the part that is
+/// reset at a segment start), plus the per-step buffers of training.
+#[derive(Debug, Clone, PartialEq)]
+pub struct State {
+    /// n^l_k for l = 0..L (n[L] is the output level before memory feedback).
+    pub(crate) n: Vec<DVector<f64>>,
+    /// r^l_k for l = 0..L.
+    pub(crate) r: Vec<DVector<f64>>,
+    /// n^l_{k-1} for l < L and y_{k-1} for l = L.
+    pub(crate) prev: Vec<DVector<f64>>,
+    /// (n^l_{k-1} - r^l_{k-1}) of the current step, for the memory gradient.
+    pub(crate) dmem: Vec<DVector<f64>>,
+    /// y_k.
+    pub(crate) y: DVector<f64>,
+}
+
+impl State {
+    fn zeros(sizes: &[usize]) -> Self {
+        let z = |n: usize| DVector::zeros(n);
+        let last = sizes.last().copied().unwrap_or(0);
+        State {
+            n: sizes.iter().map(|&s| z(s)).collect(),
+            r: sizes.iter().map(|&s| z(s)).collect(),
+            prev: sizes.iter().map(|&s| z(s)).collect(),
+            dmem: sizes.iter().map(|&s| z(s)).collect(),
+            y: z(last),
+        }
+    }
+
+    fn clear(&mut self) {
+        for v in self
+            .n
+            .iter_mut()
+            .chain(self.r.iter_mut())
+            .chain(self.prev.iter_mut())
+            .chain(self.dmem.iter_mut())
+        {
+            v.fill(0.0);
+        }
+        self.y.fill(0.0);
+    }
+}
+
+/// A memory neuron network, spectrally normalised when `gamma` is set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mnn {
+    pub(crate) cfg: MnnConfig,
+    /// Weight layers 1..L, stored at index l-1.
+    pub(crate) layers: Vec<Layer>,
+    /// Memory coefficients a^l, l = 0..L, each in [0, 1].
+    pub(crate) a: Vec<DVector<f64>>,
+    /// Output memory feedback gains c (N_L).
+    pub(crate) c: DVector<f64>,
+    pub(crate) state: State,
+    /// delta^l for l = 1..L at index l-1 (training scratch).
+    pub(crate) delta: Vec<DVector<f64>>,
+    /// Back-propagated signal into each level's memory, Q^{l+1}^T delta^{l+1}
+    /// (training scratch, index l for l = 0..L-1).
+    pub(crate) gmem: Vec<DVector<f64>>,
+    /// Input buffer of one step.
+    pub(crate) x: DVector<f64>,
+    pub(crate) rng: Rng,
+}
+
+impl Mnn {
+    /// A freshly initialised network.
+    ///
+    /// W and Q are drawn uniformly in +-1/sqrt(N_{l-1}), biases and c are
+    /// zero, memory coefficients uniform in [0, 1] (Sastry et al. 1994), and
+    /// the power-iteration vectors are random normal. With `gamma` set, each
+    /// matrix is then projected with [`INIT_POWER_ITERATIONS`] iterations.
+    pub fn new(cfg: MnnConfig) -> Result<Self> {
+        cfg.validate()?;
+        let sizes = cfg.sizes();
+        let mut rng = Rng::new(cfg.seed);
+        let mut layers = Vec::with_capacity(cfg.n_layers());
+        for win in sizes.windows(2) {
+            let (fan_in, fan_out) = (win[0], win[1]);
+            let bound = 1.0 / (fan_in as f64).sqrt();
+            let mut mat =
+                || DMatrix::from_fn(fan_out, fan_in, |_, _| rng.uniform_range(-bound, bound));
+            let w = mat();
+            let q = mat();
+            let pi_w = PowerIteration::new(DVector::from_fn(fan_out, |_, _| rng.normal()), fan_in);
+            let pi_q = PowerIteration::new(DVector::from_fn(fan_out, |_, _| rng.normal()), fan_in);
+            layers.push(Layer {
+                w,
+                q,
+                b: DVector::zeros(fan_out),
+                pi_w,
+                pi_q,
+            });
+        }
+        let a = sizes
+            .iter()
+            .map(|&s| DVector::from_fn(s, |_, _| rng.uniform()))
+            .collect();
+        let n_out = cfg.n_outputs;
+        let mut net = Mnn {
+            state: State::zeros(&sizes),
+            delta: sizes[1..].iter().map(|&s| DVector::zeros(s)).collect(),
+            gmem: sizes[..sizes.len() - 1]
+                .iter()
+                .map(|&s| DVector::zeros(s))
+                .collect(),
+            x: DVector::zeros(cfg.n_inputs),
+            c: DVector::zeros(n_out),
+            layers,
+            a,
+            rng,
+            cfg,
+        };
+        if let Some(s) = net.cfg.target_norm() {
+            let mode = net.cfg.norm;
+            for layer in &mut net.layers {
+                for (w, pi) in [
+                    (&mut layer.w, &mut layer.pi_w),
+                    (&mut layer.q, &mut layer.pi_q),
+                ] {
+                    let sigma =
+                        spectral::converge(w, pi, INIT_POWER_ITERATIONS, INIT_MAX_POWER_ITERATIONS);
+                    spectral::rescale(w, sigma, s, mode);
+                }
+            }
+        }
+        Ok(net)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MnnConfig {
+        &self.cfg
+    }
+
+    /// Projects every W and Q onto the spectral-norm constraint (no-op for
+    /// the plain MNN).
+    pub(crate) fn normalise(&mut self, iterations: usize) {
+        if let Some(s) = self.cfg.target_norm() {
+            let mode = self.cfg.norm;
+            for layer in &mut self.layers {
+                spectral::project(&mut layer.w, &mut layer.pi_w, s, mode, iterations);
+                spectral::project(&mut layer.q, &mut layer.pi_q, s, mode, iterations);
+            }
+        }
+    }
+
+    /// Zeroes all memory (start of a segment).
+    pub fn reset(&mut self) {
+        self.state.clear();
+    }
+
+    /// Exact spectral norms (SVD) of (W^l, Q^l) for l = 1..L.
+    pub fn spectral_norms(&self) -> Result<Vec<(f64, f64)>> {
+        self.layers
+            .iter()
+            .map(|l| {
+                Ok((
+                    spectral::spectral_norm(&l.w)?,
+                    spectral::spectral_norm(&l.q)?,
+                ))
+            })
+            .collect()
+    }
+
+    /// prod_l sigma(W^l): a Lipschitz constant of y_k with respect to the
+    /// current input x_k, memory held fixed (the paper's theorem; tanh is
+    /// 1-Lipschitz).
+    pub fn lipschitz_bound(&self) -> Result<f64> {
+        self.layers
+            .iter()
+            .try_fold(1.0, |acc, l| Ok(acc * spectral::spectral_norm(&l.w)?))
+    }
+
+    /// A copy of the memory state (for streaming from a saved point).
+    pub fn state(&self) -> State {
+        self.state.clone()
+    }
+
+    /// Restores a state taken by [`Mnn::state`] from a network of the same shape.
+    pub fn set_state(&mut self, state: State) -> Result<()> {
+        let same = state.n.len() == self.state.n.len()
+            && state
+                .n
+                .iter()
+                .zip(&self.state.n)
+                .all(|(a, b)| a.len() == b.len());
+        if !same {
+            return Err(Error::invalid(
+                "state",
+                "taken from a network of another shape",
+            ));
+        }
+        self.state = state;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,339 @@
+use super::*;
+use approx::assert_relative_eq;
+
+fn cfg(hidden: Vec<usize>, gamma: Option<f64>, norm: NormMode, output_memory: bool) -> MnnConfig {
+    MnnConfig {
+        n_inputs: 5,
+        n_outputs: 3,
+        hidden,
+        gamma,
+        norm,
+        power_iterations: 1,
+        output_memory,
+        seed: 11,
+    }
+}
+
+/// A smooth multi-channel sequence: inputs and targets of a toy dynamical
+/// system, row-major.
+fn toy_data(rows: usize, n_in: usize, n_out: usize, seed: u64) -> (Vec<f64>, Vec<f64>) {
+    let mut rng = Rng::new(seed);
+    let phases: Vec<f64> = (0..n_in).map(|_| rng.uniform_range(0.0, 6.0)).collect();
+    let mut x = Vec::with_capacity(rows * n_in);
+    let mut y = Vec::with_capacity(rows * n_out);
+    for k in 0..rows {
+        let t = k as f64 * 0.05;
+        for (j, p) in phases.iter().enumerate() {
+            x.push((t * (1.0 + 0.3 * j as f64) + p).sin() + 0.05 * rng.normal());
+        }
+        for o in 0..n_out {
+            y.push((t * (0.7 + 0.2 * o as f64)).cos() * 0.8);
+        }
+    }
+    (x, y)
+}
+
+fn half_sq(net: &Mnn, t: &[f64]) -> f64 {
+    net.state
+        .y
+        .iter()
+        .zip(t)
+        .map(|(y, t)| 0.5 * (y - t) * (y - t))
+        .sum()
+}
+
+/// Runs a few steps so the memory state is not trivial and returns it.
+fn warmed(net: &mut Mnn, x: &[f64], n_in: usize) -> State {
+    net.reset();
+    for k in 0..7 {
+        net.step(&x[k * n_in..(k + 1) * n_in]).unwrap();
+    }
+    net.state()
+}
+
+#[test]
+fn gradients_match_finite_differences() {
+    for (hidden, om) in [
+        (vec![6], true),
+        (vec![6, 4], true),
+        (vec![6], false),
+        (vec![], true),
+    ] {
+        let mut net = Mnn::new(cfg(hidden.clone(), None, NormMode::Exact, om)).unwrap();
+        // non-zero c and biases so every gradient path is exercised
+        net.c = DVector::from_fn(3, |i, _| 0.3 - 0.2 * i as f64);
+        for l in &mut net.layers {
+            l.b = DVector::from_fn(l.b.len(), |i, _| 0.05 * i as f64 - 0.1);
+        }
+        let (x, y) = toy_data(20, 5, 3, 5);
+        let s0 = warmed(&mut net, &x, 5);
+        let (xk, tk) = (&x[40..45], &y[24..27]);
+        net.step(xk).unwrap();
+        net.backward(tk);
+        let st = net.state.clone();
+        let h = 1e-6;
+        let fd = |net: &mut Mnn, f: &dyn Fn(&mut Mnn, f64)| -> f64 {
+            let loss = |sign: f64, net: &mut Mnn| {
+                let mut m = net.clone();
+                f(&mut m, sign * h);
+                m.set_state(s0.clone()).unwrap();
+                m.step(xk).unwrap();
+                half_sq(&m, tk)
+            };
+            (loss(1.0, net) - loss(-1.0, net)) / (2.0 * h)
+        };
+        let tol = |a: f64, b: f64| (a - b).abs() <= 1e-6 * (1.0 + a.abs().max(b.abs()));
+        for li in 0..net.layers.len() {
+            let d = net.delta[li].clone();
+            let (inp, mem) = (st.n[li].clone(), st.r[li].clone());
+            for i in 0..d.len() {
+                for j in 0..inp.len() {
+                    let g = fd(&mut net, &|m: &mut Mnn, e| m.layers[li].w[(i, j)] += e);
+                    assert!(
+                        tol(g, d[i] * inp[j]),
+                        "W{} ({i},{j}): fd {g} vs {}",
+                        li + 1,
+                        d[i] * inp[j]
+                    );
+                    let g = fd(&mut net, &|m: &mut Mnn, e| m.layers[li].q[(i, j)] += e);
+                    assert!(tol(g, d[i] * mem[j]), "Q{} ({i},{j})", li + 1);
+                }
+                let g = fd(&mut net, &|m: &mut Mnn, e| m.layers[li].b[i] += e);
+                assert!(tol(g, d[i]), "b{} {i}", li + 1);
+            }
+            // memory coefficients of level li feed layer li + 1
+            for i in 0..net.a[li].len() {
+                let analytic = net.gmem[li][i] * st.dmem[li][i];
+                let g = fd(&mut net, &|m: &mut Mnn, e| m.a[li][i] += e);
+                assert!(tol(g, analytic), "a{li} {i}: fd {g} vs {analytic}");
+            }
+        }
+        if om {
+            let big_l = net.layers.len();
+            let e = net.delta[big_l - 1].clone();
+            for i in 0..3 {
+                let g = fd(&mut net, &|m: &mut Mnn, d| m.c[i] += d);
+                assert!(tol(g, e[i] * st.r[big_l][i]), "c {i}");
+                let analytic = e[i] * net.c[i] * st.dmem[big_l][i];
+                let g = fd(&mut net, &|m: &mut Mnn, d| m.a[big_l][i] += d);
+                assert!(tol(g, analytic), "a{big_l} {i}: fd {g} vs {analytic}");
+            }
+        }
+    }
+}
+
+/// The default learning rate of `fit` (SPEC §9).
+const LR: f64 = 1e-3;
+
+fn train_steps(net: &mut Mnn, rows: usize, mut each: impl FnMut(&Mnn, usize)) {
+    let (n_in, n_out) = (net.cfg.n_inputs, net.cfg.n_outputs);
+    let (x, y) = toy_data(rows, n_in, n_out, 9);
+    net.reset();
+    for k in 0..rows {
+        net.x.copy_from_slice(&x[k * n_in..(k + 1) * n_in]);
+        net.forward();
+        net.backward(&y[k * n_out..(k + 1) * n_out]);
+        net.update(LR, 1e-4);
+        each(net, k);
+    }
+}
+
+#[test]
+fn exact_mode_holds_every_matrix_at_target_norm() {
+    for gamma in [0.5, 1.0, 4.0] {
+        let mut c = cfg(vec![100], Some(gamma), NormMode::Exact, true);
+        c.n_inputs = 11;
+        let mut net = Mnn::new(c).unwrap();
+        let s = net.cfg.target_norm().unwrap();
+        train_steps(&mut net, 300, |net, k| {
+            for (w, q) in net.spectral_norms().unwrap() {
+                assert!((w - s).abs() <= 1e-3 * s, "step {k}: W norm {w} vs {s}");
+                assert!((q - s).abs() <= 1e-3 * s, "step {k}: Q norm {q} vs {s}");
+            }
+        });
+    }
+}
+
+#[test]
+fn clip_mode_never_exceeds_target_norm() {
+    let mut net = Mnn::new(cfg(vec![30, 20], Some(0.8), NormMode::Clip, true)).unwrap();
+    let s = net.cfg.target_norm().unwrap();
+    train_steps(&mut net, 300, |net, k| {
+        for (w, q) in net.spectral_norms().unwrap() {
+            assert!(
+                w <= s * (1.0 + 1e-3) && q <= s * (1.0 + 1e-3),
+                "step {k}: {w} {q} > {s}"
+            );
+        }
+    });
+}
+
+#[test]
+fn memory_coefficients_stay_in_unit_interval() {
+    let mut net = Mnn::new(cfg(vec![10], Some(1.0), NormMode::Exact, true)).unwrap();
+    // a large memory learning rate pushes coefficients against both bounds
+    let (x, y) = toy_data(400, 5, 3, 2);
+    for e in 0..3 {
+        net.fit_epoch(&x, &y, 400, &[400], 1e-2, 5.0, false, e)
+            .unwrap();
+        for a in &net.a {
+            assert!(a.iter().all(|v| (0.0..=1.0).contains(v)));
+        }
+    }
+    let at_bound = net
+        .a
+        .iter()
+        .flat_map(|a| a.iter())
+        .filter(|v| **v == 0.0 || **v == 1.0)
+        .count();
+    assert!(at_bound > 0, "the test should exercise the clipping");
+}
+
+#[test]
+fn jacobian_norm_never_exceeds_lipschitz_bound() {
+    for gamma in [Some(1.0), Some(3.0), None] {
+        let mut c = cfg(vec![40, 20], gamma, NormMode::Exact, true);
+        c.n_inputs = 11;
+        let mut net = Mnn::new(c).unwrap();
+        let (x, y) = toy_data(600, 11, 3, 4);
+        for e in 0..2 {
+            net.fit_epoch(&x, &y, 600, &[300, 300], 1e-2, 1e-3, true, e)
+                .unwrap();
+        }
+        let bound = net.lipschitz_bound().unwrap();
+        if let Some(g) = gamma {
+            assert!(bound <= g * (1.0 + 1e-3), "bound {bound} > gamma {g}");
+        }
+        net.reset();
+        let h = 1e-6;
+        let mut worst: f64 = 0.0;
+        for k in 0..200 {
+            let xk = &x[k * 11..(k + 1) * 11];
+            let s = net.state();
+            let mut jac = DMatrix::zeros(3, 11);
+            for j in 0..11 {
+                let mut col = [0.0; 3];
+                for sign in [1.0, -1.0] {
+                    let mut xp = xk.to_vec();
+                    xp[j] += sign * h;
+                    net.set_state(s.clone()).unwrap();
+                    let yk = net.step(&xp).unwrap();
+                    for o in 0..3 {
+                        col[o] += sign * yk[o] / (2.0 * h);
+                    }
+                }
+                for o in 0..3 {
+                    jac[(o, j)] = col[o];
+                }
+            }
+            net.set_state(s).unwrap();
+            net.step(xk).unwrap();
+            let jn = crate::spectral::spectral_norm(&jac).unwrap();
+            worst = worst.max(jn / bound);
+            assert!(
+                jn <= bound * (1.0 + 1e-6),
+                "step {k}: |J| = {jn} > bound {bound}"
+            );
+        }
+        assert!(worst > 0.05, "Jacobian suspiciously small: {worst}");
+    }
+}
+
+#[test]
+fn training_is_bitwise_deterministic() {
+    let (x, y) = toy_data(300, 5, 3, 1);
+    let run = || {
+        let mut net = Mnn::new(cfg(vec![8], Some(1.0), NormMode::Exact, true)).unwrap();
+        let losses: Vec<f64> = (0..3)
+            .map(|e| {
+                net.fit_epoch(&x, &y, 300, &[100, 120, 80], 1e-2, 1e-3, true, e)
+                    .unwrap()
+            })
+            .collect();
+        (losses, net.params())
+    };
+    let (l1, p1) = run();
+    let (l2, p2) = run();
+    assert_eq!(
+        l1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        l2.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    );
+    assert_eq!(p1, p2);
+    assert!(l1[2] < l1[0], "training should reduce the loss: {l1:?}");
+}
+
+#[test]
+fn divergence_is_an_error_naming_the_epoch() {
+    let mut net = Mnn::new(cfg(vec![8], None, NormMode::Exact, true)).unwrap();
+    let (x, mut y) = toy_data(200, 5, 3, 1);
+    for v in &mut y {
+        *v *= 1e6;
+    }
+    let err = net
+        .fit_epoch(&x, &y, 200, &[200], 10.0, 0.0, false, 4)
+        .unwrap_err();
+    assert!(matches!(err, Error::Diverged { epoch: 4, .. }), "{err:?}");
+}
+
+#[test]
+fn bad_arguments_are_errors() {
+    let mut net = Mnn::new(cfg(vec![4], Some(1.0), NormMode::Exact, true)).unwrap();
+    let (x, y) = toy_data(10, 5, 3, 1);
+    assert!(net
+        .fit_epoch(&x, &y, 10, &[4, 5], 1e-3, 0.0, false, 0)
+        .is_err());
+    assert!(net
+        .fit_epoch(&x, &y, 10, &[10, 0], 1e-3, 0.0, false, 0)
+        .is_err());
+    assert!(net
+        .fit_epoch(&x[..45], &y, 10, &[10], 1e-3, 0.0, false, 0)
+        .is_err());
+    assert!(net.fit_epoch(&x, &y, 0, &[], 1e-3, 0.0, false, 0).is_err());
+    assert!(net
+        .fit_epoch(&x, &y, 10, &[10], f64::NAN, 0.0, false, 0)
+        .is_err());
+    let mut xn = x.clone();
+    xn[7] = f64::NAN;
+    assert!(matches!(
+        net.fit_epoch(&xn, &y, 10, &[10], 1e-3, 0.0, false, 0),
+        Err(Error::NonFinite { index: 7, .. })
+    ));
+    assert!(net.step(&[0.0; 4]).is_err());
+    for bad in [Some(0.0), Some(-1.0), Some(f64::INFINITY)] {
+        assert!(Mnn::new(cfg(vec![4], bad, NormMode::Exact, true)).is_err());
+    }
+    assert!(Mnn::new(cfg(vec![0], None, NormMode::Exact, true)).is_err());
+}
+
+#[test]
+fn params_round_trip_and_validation() {
+    let mut net = Mnn::new(cfg(vec![6, 4], Some(2.0), NormMode::Clip, true)).unwrap();
+    let (x, y) = toy_data(50, 5, 3, 3);
+    net.fit_epoch(&x, &y, 50, &[50], 1e-2, 1e-3, false, 0)
+        .unwrap();
+    let p = net.params();
+    let mut other = Mnn::new(cfg(vec![6, 4], Some(2.0), NormMode::Clip, true)).unwrap();
+    other.set_params(p.clone()).unwrap();
+    assert_eq!(other.params(), p);
+    assert_eq!(
+        other.predict(&x, 50, &[50]).unwrap(),
+        net.predict(&x, 50, &[50]).unwrap()
+    );
+    let mut bad = p.clone();
+    bad.w[1] = DMatrix::zeros(3, 3);
+    assert!(matches!(other.set_params(bad), Err(Error::Shape { .. })));
+    let mut bad = p.clone();
+    bad.a[0][0] = 1.5;
+    assert!(other.set_params(bad).is_err());
+    let mut bad = p;
+    bad.b[0][0] = f64::NAN;
+    assert!(other.set_params(bad).is_err());
+    assert_relative_eq!(
+        net.lipschitz_bound().unwrap(),
+        net.spectral_norms()
+            .unwrap()
+            .iter()
+            .map(|s| s.0)
+            .product::<f64>()
+    );
+}

@@ -1,0 +1,310 @@
+//! Forward step, one-step ("modified") backpropagation, SGD and the epoch loop.
+//!
+//! Gradients treat the memory outputs r as fixed inputs at step k (no
+//! backpropagation through time), as in Sastry et al. (1994):
+//!
+//! ```text
+//! e = y_k - t_k,  delta^L = e,  delta^l = (W^{l+1}^T delta^{l+1}) * (1 - (n^l_k)^2)
+//! dW^l = delta^l n^{l-1}^T,  dQ^l = delta^l r^{l-1}^T,  db^l = delta^l
+//! da^l = (Q^{l+1}^T delta^{l+1}) * (n^l_{k-1} - r^l_{k-1})      l = 0..L-1
+//! dc   = e * r^L_k,  da^L = e * c * (y_{k-1} - r^L_{k-1})
+//! ```
+//!
+//! These are the exact gradients of 0.5 |e|^2 for the step with the memory
+//! state at k-1 held fixed. W, Q, b and c move with `lr`, the memory
+//! coefficients a with `lr_memory` and are clipped to [0, 1]; then W and Q are
+//! projected onto the spectral-norm constraint.
+
+use super::Mnn;
+use crate::error::{check_finite, Error, Result};
+
+/// Checks that `segments` are positive and sum to `total`.
+pub fn validate_segments(segments: &[usize], total: usize) -> Result<()> {
+    if let Some(i) = segments.iter().position(|&s| s == 0) {
+        return Err(Error::invalid(
+            "segments",
+            format!("segment lengths must be >= 1, segments[{i}] = 0"),
+        ));
+    }
+    let sum: usize = segments.iter().sum();
+    if sum != total {
+        return Err(Error::invalid(
+            "segments",
+            format!("segment lengths sum to {sum} but X has {total} rows"),
+        ));
+    }
+    Ok(())
+}
+
+fn check_rows(name: &str, data: &[f64], rows: usize, cols: usize) -> Result<()> {
+    if data.len() != rows * cols {
+        return Err(Error::shape(
+            name,
+            format!("({rows}, {cols})"),
+            format!("{} values", data.len()),
+        ));
+    }
+    check_finite(name, data)
+}
+
+impl Mnn {
+    /// One forward step on the input already in `self.x`; leaves y_k in
+    /// `self.state.y` and everything the backward pass needs in the state.
+    pub(crate) fn forward(&mut self) {
+        let big_l = self.layers.len();
+        let st = &mut self.state;
+        for l in 0..=big_l {
+            let (Some(a), Some(r), Some(prev), Some(dmem)) = (
+                self.a.get(l),
+                st.r.get_mut(l),
+                st.prev.get(l),
+                st.dmem.get_mut(l),
+            ) else {
+                continue;
+            };
+            for (((r, &p), d), &a) in r
+                .iter_mut()
+                .zip(prev.iter())
+                .zip(dmem.iter_mut())
+                .zip(a.iter())
+            {
+                *d = p - *r;
+                *r = a * p + (1.0 - a) * *r;
+            }
+        }
+        if let Some(n0) = st.n.first_mut() {
+            n0.copy_from(&self.x);
+        }
+        for (l, layer) in self.layers.iter().enumerate() {
+            // weight layer l + 1 maps level l to level l + 1
+            let (lo, hi) = st.n.split_at_mut(l + 1);
+            let (Some(input), Some(out), Some(mem)) = (lo.last(), hi.first_mut(), st.r.get(l))
+            else {
+                continue;
+            };
+            out.copy_from(&layer.b);
+            out.gemv(1.0, &layer.w, input, 1.0);
+            out.gemv(1.0, &layer.q, mem, 1.0);
+            if l + 1 < big_l {
+                out.apply(|v| *v = v.tanh());
+            }
+        }
+        if let Some(out) = st.n.last() {
+            st.y.copy_from(out);
+        }
+        if self.cfg.output_memory {
+            if let Some(r_out) = st.r.last() {
+                for ((y, &c), &r) in st.y.iter_mut().zip(self.c.iter()).zip(r_out.iter()) {
+                    *y += c * r;
+                }
+            }
+        }
+        for (prev, n) in st.prev.iter_mut().zip(st.n.iter()).take(big_l) {
+            prev.copy_from(n);
+        }
+        if let Some(prev_out) = st.prev.last_mut() {
+            prev_out.copy_from(&st.y);
+        }
+    }
+
+    /// Backward pass for target `t` after [`Mnn::forward`]; fills the deltas
+    /// and memory signals and returns |y_k - t_k|^2.
+    pub(crate) fn backward(&mut self, t: &[f64]) -> f64 {
+        let big_l = self.layers.len();
+        let mut sq = 0.0;
+        if let Some(e) = self.delta.last_mut() {
+            for ((e, &y), &t) in e.iter_mut().zip(self.state.y.iter()).zip(t.iter()) {
+                *e = y - t;
+                sq += *e * *e;
+            }
+        }
+        // delta^l = (W^{l+1}^T delta^{l+1}) * phi'(.) for l = L-1 .. 1
+        for l in (1..big_l).rev() {
+            let (lo, hi) = self.delta.split_at_mut(l);
+            let (Some(d), Some(d_next), Some(next), Some(n)) = (
+                lo.last_mut(),
+                hi.first(),
+                self.layers.get(l),
+                self.state.n.get(l),
+            ) else {
+                continue;
+            };
+            d.gemv_tr(1.0, &next.w, d_next, 0.0);
+            for (d, &n) in d.iter_mut().zip(n.iter()) {
+                *d *= 1.0 - n * n;
+            }
+        }
+        for ((g, layer), d) in self.gmem.iter_mut().zip(&self.layers).zip(&self.delta) {
+            g.gemv_tr(1.0, &layer.q, d, 0.0);
+        }
+        sq
+    }
+
+    /// SGD step with the gradients of the last [`Mnn::backward`], then the
+    /// projection of W and Q.
+    pub(crate) fn update(&mut self, lr: f64, lr_memory: f64) {
+        let st = &self.state;
+        for (l, (layer, d)) in self.layers.iter_mut().zip(&self.delta).enumerate() {
+            let (Some(input), Some(mem)) = (st.n.get(l), st.r.get(l)) else {
+                continue;
+            };
+            layer.w.ger(-lr, d, input, 1.0);
+            layer.q.ger(-lr, d, mem, 1.0);
+            layer.b.axpy(-lr, d, 1.0);
+        }
+        for ((a, g), dm) in self.a.iter_mut().zip(&self.gmem).zip(&st.dmem) {
+            for ((a, &g), &dm) in a.iter_mut().zip(g.iter()).zip(dm.iter()) {
+                *a = (*a - lr_memory * g * dm).clamp(0.0, 1.0);
+            }
+        }
+        if self.cfg.output_memory {
+            if let (Some(e), Some(a_out), Some(dm), Some(r_out)) = (
+                self.delta.last(),
+                self.a.last_mut(),
+                st.dmem.last(),
+                st.r.last(),
+            ) {
+                for (i, ((&e, a), c)) in e
+                    .iter()
+                    .zip(a_out.iter_mut())
+                    .zip(self.c.iter_mut())
+                    .enumerate()
+                {
+                    let (dm, r) = (
+                        dm.get(i).copied().unwrap_or(0.0),
+                        r_out.get(i).copied().unwrap_or(0.0),
+                    );
+                    *a = (*a - lr_memory * e * *c * dm).clamp(0.0, 1.0);
+                    *c -= lr * e * r;
+                }
+            }
+        }
+        self.normalise(self.cfg.power_iterations);
+    }
+
+    /// One streaming step: feeds `x` (N_0 values) and returns y_k (N_L values).
+    pub fn step(&mut self, x: &[f64]) -> Result<&[f64]> {
+        if x.len() != self.cfg.n_inputs {
+            return Err(Error::shape(
+                "x",
+                format!("({},)", self.cfg.n_inputs),
+                format!("({},)", x.len()),
+            ));
+        }
+        check_finite("x", x)?;
+        self.x.copy_from_slice(x);
+        self.forward();
+        Ok(self.state.y.as_slice())
+    }
+
+    /// One training epoch over row-major `x` (rows x N_0) and `y`
+    /// (rows x N_L) split into `segments`, visited in an order shuffled by
+    /// the network's generator when `shuffle` is set. Returns the mean
+    /// squared error over the epoch's samples and outputs (before each
+    /// sample's update).
+    ///
+    /// `epoch` only labels a [`Error::Diverged`] error.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fit_epoch(
+        &mut self,
+        x: &[f64],
+        y: &[f64],
+        rows: usize,
+        segments: &[usize],
+        lr: f64,
+        lr_memory: f64,
+        shuffle: bool,
+        epoch: usize,
+    ) -> Result<f64> {
+        let (n_in, n_out) = (self.cfg.n_inputs, self.cfg.n_outputs);
+        if rows == 0 {
+            return Err(Error::invalid("X", "is empty: expected at least one row"));
+        }
+        check_rows("X", x, rows, n_in)?;
+        check_rows("Y", y, rows, n_out)?;
+        validate_segments(segments, rows)?;
+        for (name, v) in [("lr", lr), ("lr_memory", lr_memory)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::invalid(
+                    name,
+                    format!("must be finite and >= 0, got {v}"),
+                ));
+            }
+        }
+        let mut starts = Vec::with_capacity(segments.len());
+        let mut acc = 0;
+        for &s in segments {
+            starts.push(acc);
+            acc += s;
+        }
+        let mut order: Vec<usize> = (0..segments.len()).collect();
+        if shuffle {
+            self.rng.shuffle(&mut order);
+        }
+        let mut total = 0.0;
+        for &seg in &order {
+            let (Some(&start), Some(&len)) = (starts.get(seg), segments.get(seg)) else {
+                continue;
+            };
+            self.reset();
+            for k in start..start + len {
+                let (Some(xk), Some(tk)) = (
+                    x.get(k * n_in..(k + 1) * n_in),
+                    y.get(k * n_out..(k + 1) * n_out),
+                ) else {
+                    continue;
+                };
+                self.x.copy_from_slice(xk);
+                self.forward();
+                let sq = self.backward(tk);
+                if !sq.is_finite() {
+                    return Err(Error::Diverged { epoch, sample: k });
+                }
+                total += sq;
+                self.update(lr, lr_memory);
+            }
+        }
+        if !total.is_finite() || !self.params_finite() {
+            return Err(Error::Diverged {
+                epoch,
+                sample: rows - 1,
+            });
+        }
+        Ok(total / (rows * n_out) as f64)
+    }
+
+    /// Teacher-forced prediction over row-major `x` (rows x N_0) split into
+    /// `segments` (memory reset at each start). Returns rows x N_L, row-major.
+    pub fn predict(&mut self, x: &[f64], rows: usize, segments: &[usize]) -> Result<Vec<f64>> {
+        let (n_in, n_out) = (self.cfg.n_inputs, self.cfg.n_outputs);
+        check_rows("X", x, rows, n_in)?;
+        validate_segments(segments, rows)?;
+        let mut out = vec![0.0; rows * n_out];
+        let mut k = 0;
+        for &len in segments {
+            self.reset();
+            for _ in 0..len {
+                let (Some(xk), Some(yk)) = (
+                    x.get(k * n_in..(k + 1) * n_in),
+                    out.get_mut(k * n_out..(k + 1) * n_out),
+                ) else {
+                    break;
+                };
+                self.x.copy_from_slice(xk);
+                self.forward();
+                yk.copy_from_slice(self.state.y.as_slice());
+                k += 1;
+            }
+        }
+        Ok(out)
+    }
+
+    fn params_finite(&self) -> bool {
+        self.layers.iter().all(|l| {
+            l.w.iter()
+                .chain(l.q.iter())
+                .chain(l.b.iter())
+                .all(|v| v.is_finite())
+        }) && self.c.iter().all(|v| v.is_finite())
+    }
+}
