@@ -15,7 +15,8 @@
 //! starts at zero at the start of a segment.
 
 mod params;
-mod train;
+pub(crate) mod train;
+
 
 use nalgebra::{DMatrix, DVector};
 
