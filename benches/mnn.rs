@@ -1,7 +1,7 @@
 //! Criterion benchmarks of the 11-100-3 SN-MNN: one inference step and one
 //! training step (forward, backward, SGD, spectral projection).
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use std::hint::black_box;
 
 use snmnn::mnn::{Mnn, MnnConfig, NormMode};
@@ -32,18 +32,22 @@ fn bench(c: &mut Criterion) {
             black_box(y)
         })
     });
-    // one training step = fit_epoch over a single sample (its fixed overhead
-    // is a segment reset and argument checks)
-    let y = [0.1, -0.2, 0.3];
-    for (name, gamma) in [("train step 11-100-3 (SN)", Some(1.0)), ("train step 11-100-3 (plain)", None)] {
+    // training: one epoch over 1,000 samples, reported per sample
+    let rows = 1000;
+    let xs: Vec<f64> = (0..rows * 11).map(|i| (i as f64 * 0.37).sin()).collect();
+    let ys: Vec<f64> = (0..rows * 3).map(|i| (i as f64 * 0.01).cos()).collect();
+    let mut group = c.benchmark_group("train 11-100-3");
+    group.throughput(Throughput::Elements(rows as u64));
+    for (name, gamma) in [("sn", Some(1.0)), ("plain", None)] {
         let mut net = paper_net(gamma);
-        c.bench_function(name, |b| {
+        group.bench_function(name, |b| {
             b.iter(|| {
-                let l = net.fit_epoch(black_box(&x), &y, 1, &[1], 1e-3, 1e-4, false, 0);
+                let l = net.fit_epoch(black_box(&xs), &ys, rows, &[rows], 1e-3, 1e-4, false, 0);
                 black_box(l.unwrap_or(f64::NAN))
             })
         });
     }
+    group.finish();
 }
 
 criterion_group!(benches, bench);

@@ -4,6 +4,7 @@
 use nalgebra::{DMatrix, DVector, SVD};
 
 use crate::error::{Error, Result};
+use crate::mnn::kernels::{dot, gemv_add, gemv_t, scale};
 
 /// Normalisation floor of the power iteration (as torch's `spectral_norm`).
 pub const EPS: f64 = 1e-12;
@@ -21,9 +22,10 @@ pub struct PowerIteration {
     wv: DVector<f64>,
 }
 
+#[inline(always)]
 fn normalize(x: &mut DVector<f64>) {
-    let n = x.norm();
-    *x /= n.max(EPS);
+    let n = dot(x.as_slice(), x.as_slice()).sqrt();
+    scale(x.as_mut_slice(), 1.0 / n.max(EPS));
 }
 
 impl PowerIteration {
@@ -50,15 +52,17 @@ impl PowerIteration {
     /// sigma = u^T W v.
     ///
     /// Each step is v = W^T u / |W^T u|, u = W v / |W v|, as in torch.
+    #[inline(always)]
     pub fn estimate(&mut self, w: &DMatrix<f64>, iterations: usize) -> f64 {
         for _ in 0..iterations.max(1) {
-            self.v.gemv_tr(1.0, w, &self.u, 0.0);
+            gemv_t(self.v.as_mut_slice(), w.as_slice(), self.u.as_slice());
             normalize(&mut self.v);
-            self.wv.gemv(1.0, w, &self.v, 0.0);
+            self.wv.fill(0.0);
+            gemv_add(self.wv.as_mut_slice(), w.as_slice(), self.v.as_slice());
             self.u.copy_from(&self.wv);
             normalize(&mut self.u);
         }
-        self.u.dot(&self.wv)
+        dot(self.u.as_slice(), self.wv.as_slice())
     }
 }
 
@@ -116,6 +120,7 @@ pub fn converge(
 
 /// Estimates sigma(W) with `pi` and rescales `w` towards `s` per `mode`.
 /// Returns the estimate before rescaling.
+#[inline(always)]
 pub fn project(
     w: &mut DMatrix<f64>,
     pi: &mut PowerIteration,
@@ -129,13 +134,14 @@ pub fn project(
 }
 
 /// Rescales `w`, whose spectral norm is estimated as `sigma`, towards `s`.
+#[inline(always)]
 pub fn rescale(w: &mut DMatrix<f64>, sigma: f64, s: f64, mode: NormMode) {
     let rescale = match mode {
         NormMode::Exact => sigma > EPS,
         NormMode::Clip => sigma > s,
     };
     if rescale {
-        *w *= s / sigma;
+        scale(w.as_mut_slice(), s / sigma);
     }
 }
 

@@ -14,9 +14,9 @@
 //! phi is tanh for hidden levels and the identity at the output. All memory
 //! starts at zero at the start of a segment.
 
+pub(crate) mod kernels;
 mod params;
 pub(crate) mod train;
-
 
 use nalgebra::{DMatrix, DVector};
 
@@ -37,6 +37,18 @@ pub const INIT_POWER_ITERATIONS: usize = 15;
 /// iterates on until the estimate is stationary to 1e-13 (typically a few
 /// hundred steps, once); every later update uses `power_iterations` steps.
 pub const INIT_MAX_POWER_ITERATIONS: usize = 5000;
+
+/// Whether this CPU can run the AVX2 build of the hot loops.
+pub(crate) fn simd_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
 
 /// Architecture and normalisation of a network.
 #[derive(Debug, Clone, PartialEq)]
@@ -181,6 +193,10 @@ pub struct Mnn {
     /// Input buffer of one step.
     pub(crate) x: DVector<f64>,
     pub(crate) rng: Rng,
+    /// Run the hot loops in code compiled for AVX2 (detected at run time).
+    /// Results are bit-identical either way: the kernels fix their order of
+    /// operations and no fused multiply-add is enabled.
+    pub(crate) simd: bool,
 }
 
 impl Mnn {
@@ -230,6 +246,7 @@ impl Mnn {
             a,
             rng,
             cfg,
+            simd: simd_available(),
         };
         if let Some(s) = net.cfg.target_norm() {
             let mode = net.cfg.norm;
@@ -254,6 +271,7 @@ impl Mnn {
 
     /// Projects every W and Q onto the spectral-norm constraint (no-op for
     /// the plain MNN).
+    #[inline(always)]
     pub(crate) fn normalise(&mut self, iterations: usize) {
         if let Some(s) = self.cfg.target_norm() {
             let mode = self.cfg.norm;

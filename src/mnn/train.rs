@@ -15,6 +15,7 @@
 //! coefficients a with `lr_memory` and are clipped to [0, 1]; then W and Q are
 //! projected onto the spectral-norm constraint.
 
+use super::kernels::{gemv_add, gemv_t, ger, tanh_inplace};
 use super::Mnn;
 use crate::error::{check_finite, Error, Result};
 
@@ -50,6 +51,7 @@ fn check_rows(name: &str, data: &[f64], rows: usize, cols: usize) -> Result<()> 
 impl Mnn {
     /// One forward step on the input already in `self.x`; leaves y_k in
     /// `self.state.y` and everything the backward pass needs in the state.
+    #[inline(always)]
     pub(crate) fn forward(&mut self) {
         let big_l = self.layers.len();
         let st = &mut self.state;
@@ -62,14 +64,17 @@ impl Mnn {
             ) else {
                 continue;
             };
-            for (((r, &p), d), &a) in r
-                .iter_mut()
-                .zip(prev.iter())
-                .zip(dmem.iter_mut())
-                .zip(a.iter())
-            {
-                *d = p - *r;
-                *r = a * p + (1.0 - a) * *r;
+            let n = r.len();
+            let (r, p, d, a) = (
+                &mut r.as_mut_slice()[..n],
+                &prev.as_slice()[..n],
+                &mut dmem.as_mut_slice()[..n],
+                &a.as_slice()[..n],
+            );
+            for i in 0..n {
+                let r_old = r[i];
+                d[i] = p[i] - r_old;
+                r[i] = a[i] * p[i] + (1.0 - a[i]) * r_old;
             }
         }
         if let Some(n0) = st.n.first_mut() {
@@ -82,11 +87,12 @@ impl Mnn {
             else {
                 continue;
             };
-            out.copy_from(&layer.b);
-            out.gemv(1.0, &layer.w, input, 1.0);
-            out.gemv(1.0, &layer.q, mem, 1.0);
+            let out = out.as_mut_slice();
+            out.copy_from_slice(layer.b.as_slice());
+            gemv_add(out, layer.w.as_slice(), input.as_slice());
+            gemv_add(out, layer.q.as_slice(), mem.as_slice());
             if l + 1 < big_l {
-                out.apply(|v| *v = v.tanh());
+                tanh_inplace(out);
             }
         }
         if let Some(out) = st.n.last() {
@@ -94,12 +100,23 @@ impl Mnn {
         }
         if self.cfg.output_memory {
             if let Some(r_out) = st.r.last() {
-                for ((y, &c), &r) in st.y.iter_mut().zip(self.c.iter()).zip(r_out.iter()) {
+                for ((y, &c), &r) in
+                    st.y.as_mut_slice()
+                        .iter_mut()
+                        .zip(self.c.as_slice())
+                        .zip(r_out.as_slice())
+                {
                     *y += c * r;
                 }
             }
         }
-        for (prev, n) in st.prev.iter_mut().zip(st.n.iter()).take(big_l) {
+        for (prev, n) in st
+            .prev
+            .as_mut_slice()
+            .iter_mut()
+            .zip(st.n.iter())
+            .take(big_l)
+        {
             prev.copy_from(n);
         }
         if let Some(prev_out) = st.prev.last_mut() {
@@ -109,11 +126,17 @@ impl Mnn {
 
     /// Backward pass for target `t` after [`Mnn::forward`]; fills the deltas
     /// and memory signals and returns |y_k - t_k|^2.
+    #[inline(always)]
     pub(crate) fn backward(&mut self, t: &[f64]) -> f64 {
         let big_l = self.layers.len();
         let mut sq = 0.0;
         if let Some(e) = self.delta.last_mut() {
-            for ((e, &y), &t) in e.iter_mut().zip(self.state.y.iter()).zip(t.iter()) {
+            for ((e, &y), &t) in e
+                .as_mut_slice()
+                .iter_mut()
+                .zip(self.state.y.as_slice())
+                .zip(t)
+            {
                 *e = y - t;
                 sq += *e * *e;
             }
@@ -129,31 +152,57 @@ impl Mnn {
             ) else {
                 continue;
             };
-            d.gemv_tr(1.0, &next.w, d_next, 0.0);
-            for (d, &n) in d.iter_mut().zip(n.iter()) {
+            gemv_t(d.as_mut_slice(), next.w.as_slice(), d_next.as_slice());
+            for (d, &n) in d.as_mut_slice().iter_mut().zip(n.as_slice()) {
                 *d *= 1.0 - n * n;
             }
         }
-        for ((g, layer), d) in self.gmem.iter_mut().zip(&self.layers).zip(&self.delta) {
-            g.gemv_tr(1.0, &layer.q, d, 0.0);
+        for ((g, layer), d) in self
+            .gmem
+            .as_mut_slice()
+            .iter_mut()
+            .zip(&self.layers)
+            .zip(&self.delta)
+        {
+            gemv_t(g.as_mut_slice(), layer.q.as_slice(), d.as_slice());
         }
         sq
     }
 
     /// SGD step with the gradients of the last [`Mnn::backward`], then the
     /// projection of W and Q.
+    #[inline(always)]
     pub(crate) fn update(&mut self, lr: f64, lr_memory: f64) {
         let st = &self.state;
-        for (l, (layer, d)) in self.layers.iter_mut().zip(&self.delta).enumerate() {
+        for (l, (layer, d)) in self
+            .layers
+            .as_mut_slice()
+            .iter_mut()
+            .zip(&self.delta)
+            .enumerate()
+        {
             let (Some(input), Some(mem)) = (st.n.get(l), st.r.get(l)) else {
                 continue;
             };
-            layer.w.ger(-lr, d, input, 1.0);
-            layer.q.ger(-lr, d, mem, 1.0);
-            layer.b.axpy(-lr, d, 1.0);
+            ger(layer.w.as_mut_slice(), -lr, d.as_slice(), input.as_slice());
+            ger(layer.q.as_mut_slice(), -lr, d.as_slice(), mem.as_slice());
+            for (b, &di) in layer.b.as_mut_slice().iter_mut().zip(d.as_slice()) {
+                *b -= lr * di;
+            }
         }
-        for ((a, g), dm) in self.a.iter_mut().zip(&self.gmem).zip(&st.dmem) {
-            for ((a, &g), &dm) in a.iter_mut().zip(g.iter()).zip(dm.iter()) {
+        for ((a, g), dm) in self
+            .a
+            .as_mut_slice()
+            .iter_mut()
+            .zip(&self.gmem)
+            .zip(&st.dmem)
+        {
+            for ((a, &g), &dm) in a
+                .as_mut_slice()
+                .iter_mut()
+                .zip(g.as_slice())
+                .zip(dm.as_slice())
+            {
                 *a = (*a - lr_memory * g * dm).clamp(0.0, 1.0);
             }
         }
@@ -164,22 +213,64 @@ impl Mnn {
                 st.dmem.last(),
                 st.r.last(),
             ) {
-                for (i, ((&e, a), c)) in e
+                for ((((&e, a), c), &dm), &r) in e
+                    .as_slice()
                     .iter()
-                    .zip(a_out.iter_mut())
-                    .zip(self.c.iter_mut())
-                    .enumerate()
+                    .zip(a_out.as_mut_slice())
+                    .zip(self.c.as_mut_slice())
+                    .zip(dm.as_slice())
+                    .zip(r_out.as_slice())
                 {
-                    let (dm, r) = (
-                        dm.get(i).copied().unwrap_or(0.0),
-                        r_out.get(i).copied().unwrap_or(0.0),
-                    );
                     *a = (*a - lr_memory * e * *c * dm).clamp(0.0, 1.0);
                     *c -= lr * e * r;
                 }
             }
         }
         self.normalise(self.cfg.power_iterations);
+    }
+
+    /// Forward, backward and (when the error is finite) the update for one
+    /// sample whose input is in `self.x`; returns |y_k - t_k|^2.
+    #[inline(always)]
+    fn train_sample_impl(&mut self, t: &[f64], lr: f64, lr_memory: f64) -> f64 {
+        self.forward();
+        let sq = self.backward(t);
+        if sq.is_finite() {
+            self.update(lr, lr_memory);
+        }
+        sq
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn train_sample_avx2(&mut self, t: &[f64], lr: f64, lr_memory: f64) -> f64 {
+        self.train_sample_impl(t, lr, lr_memory)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn forward_avx2(&mut self) {
+        self.forward()
+    }
+
+    /// [`Mnn::train_sample_impl`] in the fastest build this CPU runs.
+    pub(crate) fn train_sample(&mut self, t: &[f64], lr: f64, lr_memory: f64) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd {
+            // SAFETY: `simd` is only true when AVX2 was detected at run time.
+            return unsafe { self.train_sample_avx2(t, lr, lr_memory) };
+        }
+        self.train_sample_impl(t, lr, lr_memory)
+    }
+
+    /// [`Mnn::forward`] in the fastest build this CPU runs.
+    pub(crate) fn forward_fast(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd {
+            // SAFETY: `simd` is only true when AVX2 was detected at run time.
+            return unsafe { self.forward_avx2() };
+        }
+        self.forward()
     }
 
     /// One streaming step: feeds `x` (N_0 values) and returns y_k (N_L values).
@@ -193,7 +284,7 @@ impl Mnn {
         }
         check_finite("x", x)?;
         self.x.copy_from_slice(x);
-        self.forward();
+        self.forward_fast();
         Ok(self.state.y.as_slice())
     }
 
@@ -255,13 +346,11 @@ impl Mnn {
                     continue;
                 };
                 self.x.copy_from_slice(xk);
-                self.forward();
-                let sq = self.backward(tk);
+                let sq = self.train_sample(tk, lr, lr_memory);
                 if !sq.is_finite() {
                     return Err(Error::Diverged { epoch, sample: k });
                 }
                 total += sq;
-                self.update(lr, lr_memory);
             }
         }
         if !total.is_finite() || !self.params_finite() {
@@ -291,7 +380,7 @@ impl Mnn {
                     break;
                 };
                 self.x.copy_from_slice(xk);
-                self.forward();
+                self.forward_fast();
                 yk.copy_from_slice(self.state.y.as_slice());
                 k += 1;
             }
