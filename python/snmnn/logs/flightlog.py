@@ -13,17 +13,27 @@ Frames and units (SPEC §6):
   +9.81 on z at rest), ``gyro`` the body rates (rad/s), ``baro_alt`` the
   barometric altitude (m, any constant offset), ``mag`` the magnetic field
   (gauss, body frame), ``gps_lla`` the GNSS fix (lat deg, lon deg, height m),
-  ``vel`` the true velocity (m/s, ENU) when the source knows it.
+  ``vel`` the true velocity (m/s, ENU) when the source knows it;
+* ``extra`` holds further named per-sample arrays ((N,) or (N, k) float64),
+  e.g. a vehicle's own onboard estimate; they follow ``resample`` and
+  ``slice`` and are written by ``to_csv``.
+
+Operations: :meth:`FlightLog.resample` (linear interpolation, slerp for the
+quaternion, no extrapolation), :meth:`FlightLog.slice`, :meth:`FlightLog.to_csv`
+(the paper's 12-column layout, read back by :func:`snmnn.logs.csvlog.read_csv`)
+and :func:`split_flights` (train/test by whole flights).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-__all__ = ["FlightLog", "LogError"]
+__all__ = ["FlightLog", "LogError", "interp_linear", "slerp", "split_flights"]
 
 
 class LogError(ValueError):
@@ -70,6 +80,7 @@ class FlightLog:
         pos: (N, 3) ground-truth position, ENU metres (mocap / RTK).
         quat: (N, 4) attitude quaternion (w, x, y, z), body (FLU) -> world (ENU).
         acc, gyro, baro_alt, mag, gps_lla, vel: optional streams (see module doc).
+        extra: further named (N,) or (N, k) streams (see module doc).
         origin: (lat0 deg, lon0 deg, h0 m) of the ENU frame, or None if unknown.
         omega_max: rotor speed (rev/min) used to normalise ``rpm``.
         rpm_source: "measured" (ESC / rpm sensor) or "commanded" (outputs).
@@ -93,6 +104,7 @@ class FlightLog:
     origin: tuple[float, float, float] | None = None
     omega_max: float = 1.0
     rpm_source: str = "measured"
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -119,7 +131,13 @@ class FlightLog:
         if np.any(np.abs(norms - 1.0) > 1e-3):
             i = int(np.argmax(np.abs(norms - 1.0)))
             raise LogError(f"{where}quat: sample {i} has norm {norms[i]:.6f}, expected unit quaternions")
-        self.quat = self.quat / norms[:, None]
+        if np.any(np.abs(norms - 1.0) > 1e-12):  # idempotent: unit inputs are kept bit for bit
+            self.quat = self.quat / norms[:, None]
+        # q and -q are the same rotation: keep consecutive samples on one hemisphere.
+        flips = np.cumsum(np.einsum("ij,ij->i", self.quat[1:], self.quat[:-1]) < 0) % 2 == 1
+        if np.any(flips):
+            self.quat = self.quat.copy()
+            self.quat[1:][flips] *= -1.0
         if np.any(self.rpm < 0):
             raise LogError(f"{where}rpm: rotor speeds must be >= 0 rev/min")
         if not (np.isfinite(self.omega_max) and self.omega_max > 0):
@@ -134,6 +152,20 @@ class FlightLog:
             self.origin = origin  # type: ignore[assignment]
         if not isinstance(self.meta, dict):
             raise LogError(f"{where}meta: expected a dict, got {type(self.meta).__name__}")
+        if not isinstance(self.extra, dict):
+            raise LogError(f"{where}extra: expected a dict of arrays, got {type(self.extra).__name__}")
+        checked: dict[str, np.ndarray] = {}
+        for name, value in self.extra.items():
+            if not isinstance(name, str) or not name.isidentifier():
+                raise LogError(f"{where}extra: stream names must be identifiers, got {name!r}")
+            if name in REQUIRED_STREAMS or name in OPTIONAL_STREAMS or name == "t":
+                raise LogError(f"{where}extra[{name!r}]: clashes with a FlightLog stream")
+            arr = np.asarray(value)
+            tail = arr.shape[1:2] if arr.ndim == 2 else ()
+            if arr.ndim not in (1, 2):
+                raise LogError(f"{where}extra[{name!r}]: expected shape (N,) or (N, k), got {arr.shape}")
+            checked[name] = _as_stream(f"extra[{name!r}]", arr, n, tail, where)
+        self.extra = checked
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -154,6 +186,196 @@ class FlightLog:
         return self.rpm / self.omega_max
 
     def streams(self) -> list[str]:
-        """Names of the streams present, required first."""
+        """Names of the streams present, required first (``extra`` not included)."""
         present = [n for n in OPTIONAL_STREAMS if getattr(self, n) is not None]
         return list(REQUIRED_STREAMS) + present
+
+    def _where(self) -> str:
+        src = self.meta.get("source")
+        return f"{src}: " if src else ""
+
+    def _select(self, idx: np.ndarray | slice) -> dict[str, Any]:
+        out: dict[str, Any] = {"t": self.t[idx]}
+        for name in list(REQUIRED_STREAMS) + list(OPTIONAL_STREAMS):
+            value = getattr(self, name)
+            out[name] = None if value is None else value[idx]
+        out["extra"] = {k: v[idx] for k, v in self.extra.items()}
+        return out
+
+    def slice(self, t0: float, t1: float) -> FlightLog:
+        """The samples with ``t0 <= t <= t1`` (seconds, log time), as a new log.
+
+        Args:
+            t0: first time kept, s (inclusive).
+            t1: last time kept, s (inclusive).
+
+        Raises:
+            LogError: the window holds fewer than 2 samples or t0 > t1.
+        """
+        if not (np.isfinite(t0) and np.isfinite(t1)) or t0 > t1:
+            raise LogError(f"{self._where()}slice: need finite t0 <= t1, got ({t0!r}, {t1!r})")
+        i0 = int(np.searchsorted(self.t, t0, side="left"))
+        i1 = int(np.searchsorted(self.t, t1, side="right"))
+        if i1 - i0 < 2:
+            raise LogError(
+                f"{self._where()}slice: [{t0}, {t1}] s holds {max(i1 - i0, 0)} sample(s); "
+                f"the log spans [{self.t[0]}, {self.t[-1]}] s"
+            )
+        return replace(self, **self._select(slice(i0, i1)), meta=dict(self.meta))
+
+    def resample(self, hz: float) -> FlightLog:
+        """Every stream on a uniform clock at ``hz``, as a new log.
+
+        The clock is ``t[0] + k / hz`` for every k with the time not past
+        ``t[-1]`` (no extrapolation). Vectors and scalars are interpolated
+        linearly (``gps_lla`` too, which is exact to well below a millimetre over
+        one sample interval), the quaternion by slerp.
+
+        Args:
+            hz: the new rate, Hz (> 0).
+
+        Raises:
+            LogError: ``hz`` is not positive and finite, or yields < 2 samples.
+        """
+        if not (isinstance(hz, int | float | np.floating | np.integer) and np.isfinite(hz) and hz > 0):
+            raise LogError(f"{self._where()}rate_hz: must be a positive finite number, got {hz!r}")
+        n = int(np.floor(self.duration * hz * (1 + 1e-12))) + 1
+        if n < 2:
+            raise LogError(f"{self._where()}rate_hz: {hz} Hz gives fewer than 2 samples over "
+                           f"{self.duration:.6g} s")
+        t = self.t[0] + np.arange(n) / float(hz)
+        t = np.minimum(t, self.t[-1])  # guard the last sample against rounding past the end
+        fields: dict[str, Any] = {"t": t}
+        for name in ["rpm", "pos"] + list(OPTIONAL_STREAMS):
+            value = getattr(self, name)
+            fields[name] = None if value is None else interp_linear(self.t, value, t)
+        fields["quat"] = slerp(self.t, self.quat, t)
+        fields["extra"] = {k: interp_linear(self.t, v, t) for k, v in self.extra.items()}
+        meta = dict(self.meta)
+        meta["resampled_hz"] = float(hz)
+        return replace(self, **fields, meta=meta)
+
+    def to_csv(self, path: str | os.PathLike[str], *, extra: bool | Sequence[str] = True) -> None:
+        """Write the paper's 12-column layout plus named extra columns.
+
+        Columns: ``t, w1, w2, w3, w4, x, y, z, qw, qx, qy, qz`` (w = rpm /
+        omega_max), then, with ``extra=True``, every optional stream present and
+        every ``extra`` array (or only the names listed). See
+        :mod:`snmnn.logs.csvlog` for the layout; floats are written with 17
+        significant digits so that :func:`snmnn.load_log` reads them back
+        exactly.
+
+        Args:
+            path: output file.
+            extra: True for every optional and extra stream, False for the 12
+                paper columns only, or a list of stream names.
+        """
+        from snmnn.logs.csvlog import write_csv
+
+        write_csv(self, path, extra=extra)
+
+
+def interp_linear(t: np.ndarray, values: np.ndarray, t_new: np.ndarray) -> np.ndarray:
+    """Linear interpolation of (N,) or (N, k) samples onto ``t_new``.
+
+    Args:
+        t: (N,) strictly increasing sample times, s.
+        values: (N,) or (N, k) samples.
+        t_new: (M,) times inside [t[0], t[-1]], s.
+
+    Returns:
+        (M,) or (M, k) float64.
+
+    Raises:
+        LogError: a requested time lies outside the samples' span.
+    """
+    t_new = np.asarray(t_new, dtype=np.float64)
+    if t_new.size and (t_new[0] < t[0] or t_new[-1] > t[-1] or np.any(t_new < t[0]) or
+                       np.any(t_new > t[-1])):
+        raise LogError(f"interpolation: requested times [{t_new.min()}, {t_new.max()}] s leave the "
+                       f"samples' span [{t[0]}, {t[-1]}] s (no extrapolation)")
+    values = np.asarray(values, dtype=np.float64)
+    i = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, t.size - 2)
+    w = (t_new - t[i]) / (t[i + 1] - t[i])
+    exact = t_new == t[i + 1]
+    if values.ndim == 1:
+        out = values[i] + w * (values[i + 1] - values[i])
+        out[exact] = values[i + 1][exact]
+        on = t_new == t[i]
+        out[on] = values[i][on]
+        return out
+    out = values[i] + w[:, None] * (values[i + 1] - values[i])
+    out[exact] = values[i + 1][exact]
+    on = t_new == t[i]
+    out[on] = values[i][on]
+    return out
+
+
+def slerp(t: np.ndarray, quat: np.ndarray, t_new: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions onto ``t_new``.
+
+    Args:
+        t: (N,) strictly increasing sample times, s.
+        quat: (N, 4) unit quaternions (w, x, y, z).
+        t_new: (M,) times inside [t[0], t[-1]], s.
+
+    Returns:
+        (M, 4) unit quaternions; the shorter arc is taken between samples, and
+        a sample time returns that sample exactly.
+    """
+    t_new = np.asarray(t_new, dtype=np.float64)
+    if t_new.size and (np.any(t_new < t[0]) or np.any(t_new > t[-1])):
+        raise LogError(f"slerp: requested times leave the samples' span [{t[0]}, {t[-1]}] s")
+    i = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, t.size - 2)
+    u = (t_new - t[i]) / (t[i + 1] - t[i])
+    q0 = quat[i]
+    q1 = quat[i + 1].copy()
+    dot = np.einsum("ij,ij->i", q0, q1)
+    q1[dot < 0] *= -1.0
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    small = theta < 1e-6
+    s = np.sin(theta)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / s)
+        b = np.where(small, u, np.sin(u * theta) / s)
+    out = a[:, None] * q0 + b[:, None] * q1
+    out /= np.linalg.norm(out, axis=1)[:, None]
+    on = t_new == t[i]
+    out[on] = quat[i][on]
+    at_end = t_new == t[i + 1]
+    out[at_end] = quat[i + 1][at_end]
+    return out
+
+
+def split_flights(
+    logs: Sequence[FlightLog], ratio: tuple[int, int] = (3, 2), seed: int = 0
+) -> tuple[list[FlightLog], list[FlightLog]]:
+    """Split whole flights into train and test sets (never within a flight).
+
+    The flights are shuffled with ``numpy.random.default_rng(seed)``; the
+    training set takes ``round(n * a / (a + b))`` of them, clamped so that
+    each side has at least one flight.
+
+    Args:
+        logs: the flights (at least 2).
+        ratio: (train, test) proportions, positive integers.
+        seed: shuffle seed.
+
+    Returns:
+        (train, test) lists of FlightLog, each in shuffled order.
+
+    Raises:
+        LogError: fewer than 2 logs, or a non-positive ratio.
+    """
+    logs = list(logs)
+    if len(logs) < 2:
+        raise LogError(f"split_flights: need at least 2 flights to split, got {len(logs)}")
+    if not all(isinstance(log, FlightLog) for log in logs):
+        raise LogError("split_flights: every item must be a FlightLog")
+    if len(ratio) != 2 or not all(np.isfinite(r) and r > 0 for r in ratio):
+        raise LogError(f"split_flights: ratio must be two positive numbers, got {ratio!r}")
+    n = len(logs)
+    n_train = int(np.clip(round(n * ratio[0] / (ratio[0] + ratio[1])), 1, n - 1))
+    order = np.random.default_rng(seed).permutation(n)
+    return [logs[i] for i in order[:n_train]], [logs[i] for i in order[n_train:]]
