@@ -1,0 +1,331 @@
+"""Shared machinery of the MAVLink and DataFlash loaders.
+
+Frame conversions (NED/FRD -> ENU/FLU), the standard atmosphere, per-stream
+cleaning (non-finite samples, duplicated / out-of-order timestamps, reboots)
+and the assembly of irregular message streams onto one clock.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from snmnn.logs.flightlog import FlightLog, LogError
+
+# --------------------------------------------------------------------------- frames
+
+#: Quaternion (w, x, y, z) of the rotation taking NED vectors to ENU
+#: (180 deg about (x + y) / sqrt 2: x_enu = y_ned, y_enu = x_ned, z_enu = -z_ned).
+Q_ENU_NED = np.array([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0])
+#: Quaternion of the rotation taking FLU body vectors to FRD (180 deg about x).
+Q_FRD_FLU = np.array([0.0, 1.0, 0.0, 0.0])
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of (..., 4) quaternions (w, x, y, z)."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def quat_ned_frd_to_enu_flu(q_ned_frd: np.ndarray) -> np.ndarray:
+    """Convert attitude quaternions from the NED/FRD to the ENU/FLU convention.
+
+    With R_ab rotating b vectors into frame a,
+    ``R_enu_flu = R_enu_ned @ R_ned_frd @ R_frd_flu``, so
+    ``q_enu_flu = Q_ENU_NED * q_ned_frd * Q_FRD_FLU``. The map is its own
+    inverse (both constant rotations are half turns). Example: a level vehicle
+    pointing north has q_ned_frd = (1, 0, 0, 0) and q_enu_flu =
+    (cos 45 deg, 0, 0, sin 45 deg), a yaw of +90 deg from east.
+
+    Args:
+        q_ned_frd: (..., 4) quaternions (w, x, y, z), body FRD -> world NED.
+
+    Returns:
+        (..., 4) quaternions (w, x, y, z), body FLU -> world ENU.
+    """
+    return quat_mul(quat_mul(Q_ENU_NED, q_ned_frd), Q_FRD_FLU)
+
+
+#: The inverse conversion is the same expression (the constant rotations are half turns).
+quat_enu_flu_to_ned_frd = quat_ned_frd_to_enu_flu
+
+
+def ned_to_enu(v: np.ndarray) -> np.ndarray:
+    """(..., 3) NED vectors -> ENU (swap north/east, negate down); self-inverse."""
+    v = np.asarray(v, dtype=np.float64)
+    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+
+
+def frd_to_flu(v: np.ndarray) -> np.ndarray:
+    """(..., 3) FRD body vectors -> FLU (negate y and z); self-inverse."""
+    v = np.asarray(v, dtype=np.float64)
+    return np.stack([v[..., 0], -v[..., 1], -v[..., 2]], axis=-1)
+
+
+def euler_ned_to_quat(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Aerospace (z-y-x) Euler angles in radians -> (N, 4) quaternion body FRD -> NED."""
+    cr, sr = np.cos(np.asarray(roll) / 2), np.sin(np.asarray(roll) / 2)
+    cp, sp = np.cos(np.asarray(pitch) / 2), np.sin(np.asarray(pitch) / 2)
+    cy, sy = np.cos(np.asarray(yaw) / 2), np.sin(np.asarray(yaw) / 2)
+    return np.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
+        axis=-1,
+    )
+
+
+# ------------------------------------------------------------------ the atmosphere
+
+#: ISA sea-level pressure (Pa), temperature (K), lapse rate (K/m) and the
+#: exponent g M / (R L) of the troposphere's barometric formula.
+P0_PA = 101325.0
+T0_K = 288.15
+LAPSE_K_PER_M = 0.0065
+ISA_EXPONENT = 9.80665 * 0.0289644 / (8.3144598 * LAPSE_K_PER_M)  # 5.25588
+
+
+def pressure_to_altitude(p_pa: np.ndarray) -> np.ndarray:
+    """Standard-atmosphere (ISA troposphere) altitude of a static pressure.
+
+    ``h = T0 / L * (1 - (p / P0) ** (1 / n))`` with P0 = 101325 Pa,
+    T0 = 288.15 K, L = 0.0065 K/m and n = g M / (R L) = 5.25588
+    (about 44330.8 m * (1 - (p / P0) ** 0.190263)).
+
+    Args:
+        p_pa: static pressure, Pa (any shape).
+
+    Returns:
+        Altitude above the 101325 Pa level, m (same shape).
+    """
+    return (
+        T0_K
+        / LAPSE_K_PER_M
+        * (1.0 - (np.asarray(p_pa, dtype=np.float64) / P0_PA) ** (1.0 / ISA_EXPONENT))
+    )
+
+
+def altitude_to_pressure(h_m: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`pressure_to_altitude`: ``p = P0 (1 - L h / T0) ** n``, Pa."""
+    return P0_PA * (1.0 - LAPSE_K_PER_M * np.asarray(h_m, dtype=np.float64) / T0_K) ** ISA_EXPONENT
+
+
+# ----------------------------------------------------------------------- streams
+
+
+@dataclass
+class Stream:
+    """One message stream: sample times and values, before resampling.
+
+    Attributes:
+        name: FlightLog stream it feeds ("rpm", "pos", "quat", ...).
+        label: where it came from, for messages ("ATTITUDE_QUATERNION.q1..q4").
+        t: (n,) float64 seconds on the vehicle clock, in file order.
+        values: (n, k) float64 in FlightLog units and frames (quaternions
+            (w, x, y, z) ENU/FLU).
+    """
+
+    name: str
+    label: str
+    t: np.ndarray
+    values: np.ndarray
+
+
+#: A backward step of the vehicle clock larger than this (s) is a reboot, not jitter.
+REBOOT_JUMP_S = 1.0
+
+
+def clean_stream(s: Stream, where: str, max_bad_fraction: float) -> Stream:
+    """Drop non-finite samples and duplicated / out-of-order timestamps.
+
+    Every drop is counted in a warning naming the file and the field; more
+    than ``max_bad_fraction`` of the samples dropped for one reason raises.
+    A backward clock step of more than ``REBOOT_JUMP_S`` is a reboot (or a
+    corrupt time base) and raises LogError: such a log must be split first.
+
+    Raises:
+        LogError: empty stream, too many bad samples, or a reboot.
+    """
+    t = np.asarray(s.t, dtype=np.float64)
+    v = np.asarray(s.values, dtype=np.float64).reshape(t.shape[0], -1)
+    n0 = t.shape[0]
+    if n0 == 0:
+        raise LogError(f"{where}{s.label}: no samples")
+    ok = np.isfinite(t) & np.isfinite(v).all(axis=1)
+    bad = n0 - int(ok.sum())
+    if bad:
+        if bad > max_bad_fraction * n0:
+            raise LogError(
+                f"{where}{s.label}: {bad} of {n0} samples are NaN or infinite "
+                f"(more than max_bad_fraction={max_bad_fraction})"
+            )
+        warnings.warn(f"{where}{s.label}: dropped {bad} of {n0} NaN/infinite samples", stacklevel=3)
+        t, v = t[ok], v[ok]
+    if t.shape[0] == 0:
+        raise LogError(f"{where}{s.label}: no finite samples")
+    dt = np.diff(t)
+    if np.any(dt < -REBOOT_JUMP_S):
+        i = int(np.argmax(dt < -REBOOT_JUMP_S))
+        raise LogError(
+            f"{where}{s.label}: the timestamp jumps back from {t[i]:.3f} s to {t[i + 1]:.3f} s "
+            f"(sample {i + 1}): the vehicle rebooted or the time base is corrupt; "
+            "split the log at that point"
+        )
+    keep = t > np.concatenate(([-np.inf], np.maximum.accumulate(t)[:-1]))
+    dropped = t.shape[0] - int(keep.sum())
+    if dropped:
+        if dropped > max_bad_fraction * t.shape[0]:
+            raise LogError(
+                f"{where}{s.label}: {dropped} of {t.shape[0]} timestamps are duplicated or "
+                f"out of order (more than max_bad_fraction={max_bad_fraction})"
+            )
+        warnings.warn(
+            f"{where}{s.label}: dropped {dropped} duplicated or out-of-order samples", stacklevel=3
+        )
+        t, v = t[keep], v[keep]
+    return Stream(s.name, s.label, t, v)
+
+
+def _hemisphere(q: np.ndarray) -> np.ndarray:
+    """Flip signs so that consecutive quaternions have a non-negative dot product."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    if q.shape[0] > 1:
+        flip = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0
+        sign = np.concatenate(([1.0], np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)))
+        q = q * sign[:, None]
+    return q
+
+
+def slerp(t: np.ndarray, q: np.ndarray, tc: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of (n, 4) unit quaternions at times ``tc``.
+
+    ``tc`` must lie inside [t[0], t[-1]] (no extrapolation).
+    """
+    q = _hemisphere(q)
+    if t.shape[0] == 1:
+        return np.repeat(q, tc.shape[0], axis=0)
+    i = np.clip(np.searchsorted(t, tc, side="right") - 1, 0, t.shape[0] - 2)
+    u = ((tc - t[i]) / (t[i + 1] - t[i]))[:, None]
+    q0, q1 = q[i], q[i + 1]
+    dot = np.clip(np.einsum("ij,ij->i", q0, q1), -1.0, 1.0)[:, None]
+    theta = np.arccos(dot)
+    s = np.sin(theta)
+    small = s < 1e-9
+    safe = np.where(small, 1.0, s)
+    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
+    w1 = np.where(small, u, np.sin(u * theta) / safe)
+    out = w0 * q0 + w1 * q1
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def interp(t: np.ndarray, v: np.ndarray, tc: np.ndarray) -> np.ndarray:
+    """Linear interpolation of (n, k) samples at ``tc`` (inside [t[0], t[-1]])."""
+    return np.stack([np.interp(tc, t, v[:, j]) for j in range(v.shape[1])], axis=1)
+
+
+def native_rate(t: np.ndarray) -> float:
+    """Mean sample rate of a stream (Hz); 0 for a single sample."""
+    return float((t.shape[0] - 1) / (t[-1] - t[0])) if t.shape[0] > 1 and t[-1] > t[0] else 0.0
+
+
+def assemble(
+    streams: dict[str, Stream],
+    *,
+    where: str,
+    clock: str,
+    rate_hz: float | None,
+    max_bad_fraction: float,
+    omega_max: float,
+    rpm_source: str,
+    origin: tuple[float, float, float] | None,
+    meta: dict,
+) -> FlightLog:
+    """Clean every stream and put them on one clock as a FlightLog.
+
+    The clock covers only the span every required stream (rpm, pos, quat)
+    covers, so nothing is extrapolated. By default its samples are those of
+    the ``clock`` stream (the attitude) inside that span; ``rate_hz`` gives a
+    uniform clock instead, starting at the span's start. An optional stream
+    that does not cover the whole span is dropped with a warning.
+
+    Raises:
+        LogError: a required stream is missing or bad, or the streams do not overlap.
+    """
+    if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise LogError(f"{where}rate_hz: must be a positive number of Hz, got {rate_hz!r}")
+    if not (0.0 <= max_bad_fraction <= 1.0):
+        raise LogError(f"{where}max_bad_fraction: must be in [0, 1], got {max_bad_fraction!r}")
+    cleaned = {k: clean_stream(s, where, max_bad_fraction) for k, s in streams.items()}
+    for k, s in cleaned.items():
+        if k == "quat":
+            norms = np.linalg.norm(s.values, axis=1)
+            if np.any(norms < 0.5) or np.any(norms > 1.5):
+                i = int(np.argmax(np.abs(norms - 1.0)))
+                raise LogError(
+                    f"{where}{s.label}: sample {i} has norm {norms[i]:.4f}, not a rotation"
+                )
+    required = [cleaned[k] for k in ("rpm", "pos", "quat")]
+    start = max(float(s.t[0]) for s in required)
+    end = min(float(s.t[-1]) for s in required)
+    if not end > start:
+        spans = ", ".join(f"{s.label} {s.t[0]:.3f}..{s.t[-1]:.3f} s" for s in required)
+        raise LogError(f"{where}the required streams do not overlap in time ({spans})")
+    if rate_hz is None:
+        tc = cleaned[clock].t
+        tc = tc[(tc >= start) & (tc <= end)]
+    else:
+        n = int(np.floor((end - start) * rate_hz + 1e-9)) + 1
+        tc = start + np.arange(n) / rate_hz
+        tc = tc[tc <= end]
+    if tc.shape[0] < 2:
+        raise LogError(
+            f"{where}fewer than 2 samples on the common clock ({start:.3f}..{end:.3f} s)"
+        )
+    out: dict[str, np.ndarray] = {}
+    for k, s in cleaned.items():
+        if s.t[0] > tc[0] or s.t[-1] < tc[-1]:
+            warnings.warn(
+                f"{where}{s.label}: covers {s.t[0]:.3f}..{s.t[-1]:.3f} s, not the whole clock "
+                f"{tc[0]:.3f}..{tc[-1]:.3f} s; stream '{k}' dropped (no extrapolation)",
+                stacklevel=3,
+            )
+            continue
+        if s.t.shape[0] == 1:
+            out[k] = np.repeat(s.values, tc.shape[0], axis=0)
+        elif k == "quat":
+            out[k] = slerp(s.t, s.values, tc)
+        else:
+            out[k] = interp(s.t, s.values, tc)
+    meta = dict(meta)
+    meta["rates"] = {k: native_rate(s.t) for k, s in cleaned.items()}
+    meta["fields"] = {k: s.label for k, s in cleaned.items()}
+    return FlightLog(
+        t=tc,
+        rpm=out["rpm"],
+        pos=out["pos"],
+        quat=_hemisphere(out["quat"]),
+        acc=out.get("acc"),
+        gyro=out.get("gyro"),
+        baro_alt=out["baro_alt"][:, 0] if "baro_alt" in out else None,
+        mag=out.get("mag"),
+        gps_lla=out.get("gps_lla"),
+        vel=out.get("vel"),
+        origin=origin,
+        omega_max=omega_max,
+        rpm_source=rpm_source,
+        meta=meta,
+    )
