@@ -1,6 +1,6 @@
 """snmnn: spectrally normalised memory neuron networks for GPS-denied multirotors."""
 
 from snmnn._core import TrainingError, __version__
-from snmnn.logs import FlightLog, LogError
+from snmnn.logs import FlightLog, LogError, load_log, split_flights
 
-__all__ = ["FlightLog", "LogError", "TrainingError", "__version__"]
+__all__ = ["FlightLog", "LogError", "TrainingError", "__version__", "load_log", "split_flights"]
