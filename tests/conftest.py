@@ -6,12 +6,39 @@ them skip with a reason when the folder is absent.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-DATA_DIR = (REPO_ROOT / ".." / "shared" / "data").resolve()
+
+
+def _main_checkout(root: Path) -> Path:
+    """The main checkout of a git worktree (``root`` itself for a normal clone)."""
+    dot_git = root / ".git"
+    if dot_git.is_file():  # a worktree: "gitdir: <main>/.git/worktrees/<name>"
+        text = dot_git.read_text().strip()
+        if text.startswith("gitdir:"):
+            gitdir = Path(text.split(":", 1)[1].strip())
+            if gitdir.parent.name == "worktrees":
+                return gitdir.parent.parent.parent
+    return root
+
+
+def _data_dir() -> Path:
+    """``$SNMNN_DATA``, else ``<repo root>/../shared/data`` (of the main checkout for a worktree)."""
+    env = os.environ.get("SNMNN_DATA")
+    candidates = [Path(env)] if env else []
+    candidates += [REPO_ROOT / ".." / "shared" / "data",
+                   _main_checkout(REPO_ROOT) / ".." / "shared" / "data"]
+    for c in candidates:
+        if c.is_dir():
+            return c.resolve()
+    return candidates[0].resolve()
+
+
+DATA_DIR = _data_dir()
 CRAZYFLIE_DIR = DATA_DIR / "crazyflie" / "brushed"
 PX4_DIR = DATA_DIR / "px4"
 

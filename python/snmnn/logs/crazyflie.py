@@ -28,6 +28,7 @@ up, treated as ENU; the body frame is the Crazyflie's FLU).
 from __future__ import annotations
 
 import os
+import warnings
 import zlib
 from dataclasses import dataclass
 from typing import Any
@@ -56,6 +57,11 @@ OMEGA_MAX_BRUSHED = 24000.0
 DROPOUT_RPM = 5000.0
 #: PWM command (0..65535) above which a spinning motor must read >> DROPOUT_RPM.
 DROPOUT_PWM = 20000.0
+#: A channel whose median reading is below this fraction of the median of the
+#: other three (all driven) is a faulty sensor: in shared/data, motor 1 of
+#: jana20-33 reads 0 or about half the others' speed (~9,800 against ~20,000
+#: rev/min) throughout; healthy channels stay above 0.85 of the others.
+FAULT_RATIO = 0.75
 
 _STRUCT_TO_NUMPY = {
     "b": "i1", "B": "u1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4",
@@ -299,8 +305,6 @@ def _finite_rows(name: str, arr: np.ndarray, where: str, max_bad: float) -> np.n
     if bad:
         if bad > max_bad * arr.shape[0]:
             raise LogError(f"{where}: {name}: {bad} of {arr.shape[0]} samples are NaN/inf (too many)")
-        import warnings
-
         warnings.warn(f"{where}: {name}: dropped {bad} NaN/inf sample(s)", stacklevel=3)
     return good
 
@@ -342,8 +346,11 @@ def read_crazyflie(
             rev/min). ``"mask"`` (default) keeps them, warns with the count
             per motor and marks them 0 in ``extra["rpm_valid"]`` (N, 4);
             ``"drop"`` removes those samples (with a warning); ``"raise"``
-            raises LogError. In shared/data, motor 1 of flights jana20-33 drops
-            out for 17-88 % of the samples.
+            raises LogError. Independently, a whole channel whose median is
+            below :data:`FAULT_RATIO` of the other motors' is marked invalid
+            (warning; ``meta["rpm_faulty_motors"]``): motor 1 of flights
+            jana20-33 in shared/data is such a channel, reading 0 for 17-88 %
+            of the samples and about half the true speed otherwise.
 
     Returns:
         The flight. ``extra`` holds the onboard estimate ``est_pos`` (N, 3) m
@@ -398,8 +405,6 @@ def read_crazyflie(
         good &= _finite_rows(name, arr if arr.ndim > 1 else arr[:, None], where, max_bad_fraction)
     dup = np.concatenate([[False], np.diff(t_fx) <= 0])
     if np.any(dup):
-        import warnings
-
         warnings.warn(f"{where}: {fixed_event}: dropped {int(dup.sum())} duplicated timestamp(s)",
                       stacklevel=2)
     inside = (t_fx >= t_mc[0]) & (t_fx <= t_mc[-1])
@@ -407,9 +412,22 @@ def read_crazyflie(
     if np.count_nonzero(sel) < 2:
         raise LogError(f"{where}: {fixed_event} and {mocap_event} do not overlap in time")
     rpm_valid = np.ones((t_fx.shape[0], 4), dtype=bool)
+    faulty: list[int] = []
     if "pwm" in extra:
-        rpm_valid = ~((streams["rpm"] < DROPOUT_RPM) & (extra["pwm"] > DROPOUT_PWM))
+        driven = extra["pwm"] > DROPOUT_PWM
+        rpm_valid = ~((streams["rpm"] < DROPOUT_RPM) & driven)
+        # A channel whose readings sit far below the other three motors' is a sensor fault.
+        r = streams["rpm"][sel & driven.all(axis=1)]
+        if r.shape[0] > 10:
+            for i in range(4):
+                ratio = np.median(r[:, i]) / max(float(np.median(np.delete(r, i, axis=1))), 1.0)
+                if ratio < FAULT_RATIO:
+                    faulty.append(i)
+                    warnings.warn(f"{where}: rpm.m{i + 1}: median reading is {ratio:.2f} of the other "
+                                  f"motors' (RPM-deck fault); the channel is marked invalid in "
+                                  f"extra['rpm_valid']", stacklevel=2)
     n_drop = (~rpm_valid[sel]).sum(axis=0)
+    n_drop[faulty] = 0
     if rpm_dropouts not in ("mask", "drop", "raise"):
         raise LogError(f"{where}: rpm_dropouts must be 'mask', 'drop' or 'raise', got {rpm_dropouts!r}")
     if n_drop.any():
@@ -418,15 +436,16 @@ def read_crazyflie(
                f"{int(sel.sum())}")
         if rpm_dropouts == "raise":
             raise LogError(msg)
-        import warnings
-
         if rpm_dropouts == "drop":
-            sel &= rpm_valid.all(axis=1)
+            ok = rpm_valid.copy()
+            ok[:, faulty] = True
+            sel &= ok.all(axis=1)
             if np.count_nonzero(sel) < 2:
                 raise LogError(msg + "; fewer than 2 samples are left after dropping them")
             warnings.warn(msg + "; dropped", stacklevel=2)
         else:
             warnings.warn(msg + "; kept and marked in extra['rpm_valid']", stacklevel=2)
+    rpm_valid[:, faulty] = False
     extra["rpm_valid"] = rpm_valid.astype(np.float64)
     t = t_fx[sel]
     quat = streams.pop("quat")[sel]
@@ -458,6 +477,7 @@ def read_crazyflie(
             "estimate": "extra['est_pos'], extra['est_vel']: onboard stateEstimate",
             "n_records": ev.n_records,
             "rpm_dropouts": n_drop.tolist() if rpm_dropouts == "mask" else [0, 0, 0, 0],
+            "rpm_faulty_motors": [i + 1 for i in faulty],
         },
     )
     return log.resample(rate_hz) if rate_hz is not None else log
