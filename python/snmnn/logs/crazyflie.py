@@ -354,8 +354,11 @@ def read_crazyflie(
 
     Returns:
         The flight. ``extra`` holds the onboard estimate ``est_pos`` (N, 3) m
-        and ``est_vel`` (N, 3) m/s, ``pwm`` (N, 4) commanded 0..65535 and
-        ``vbat`` (N,) V; ``meta`` has the native rates and the mocap
+        and ``est_vel`` (N, 3) m/s, ``pwm`` (N, 4) commanded 0..65535,
+        ``vbat`` (N,) V and ``rpm_valid`` (N, 4) 1/0; ``meta`` has the native
+        rates and the longest gap of each event stream (``max_gap_s``: the uSD
+        deck drops records now and then, mocap packets go missing for up to
+        ~0.2 s, and those gaps are bridged by linear interpolation). The mocap
         quaternion is not used (``stateEstimate`` is the attitude).
 
     Raises:
@@ -476,6 +479,8 @@ def read_crazyflie(
             "quat_source": f"{fixed_event} stateEstimate (onboard filter)",
             "estimate": "extra['est_pos'], extra['est_vel']: onboard stateEstimate",
             "n_records": ev.n_records,
+            "max_gap_s": {fixed_event: float(np.max(np.diff(t_fx))),
+                          mocap_event: float(np.max(np.diff(t_mc)))},
             "rpm_dropouts": n_drop.tolist() if rpm_dropouts == "mask" else [0, 0, 0, 0],
             "rpm_faulty_motors": [i + 1 for i in faulty],
         },
