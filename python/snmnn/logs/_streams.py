@@ -14,6 +14,10 @@ import numpy as np
 
 from snmnn.logs.flightlog import FlightLog, LogError
 
+#: Parameter name under which ``write_tlog`` stores ``omega_max`` (rev/min) and
+#: under which both loaders look for it (PARAM_EXT_VALUE / PARAM_VALUE / PARM).
+OMEGA_MAX_PARAM = "SNMNN_OMEGA_MAX"
+
 # --------------------------------------------------------------------------- frames
 
 #: Quaternion (w, x, y, z) of the rotation taking NED vectors to ENU
@@ -249,7 +253,7 @@ def assemble(
     clock: str,
     rate_hz: float | None,
     max_bad_fraction: float,
-    omega_max: float,
+    omega_max: float | None,
     rpm_source: str,
     origin: tuple[float, float, float] | None,
     meta: dict,
@@ -260,7 +264,8 @@ def assemble(
     covers, so nothing is extrapolated. By default its samples are those of
     the ``clock`` stream (the attitude) inside that span; ``rate_hz`` gives a
     uniform clock instead, starting at the span's start. An optional stream
-    that does not cover the whole span is dropped with a warning.
+    that does not cover the whole span is dropped with a warning. Without
+    ``omega_max`` the largest rpm on the clock is used.
 
     Raises:
         LogError: a required stream is missing or bad, or the streams do not overlap.
@@ -311,6 +316,10 @@ def assemble(
         else:
             out[k] = interp(s.t, s.values, tc)
     meta = dict(meta)
+    if omega_max is None:
+        top = float(np.max(out["rpm"]))
+        omega_max = top if top > 0 else 1.0
+        meta["omega_max_source"] = "largest measured rpm"
     meta["rates"] = {k: native_rate(s.t) for k, s in cleaned.items()}
     meta["fields"] = {k: s.label for k, s in cleaned.items()}
     return FlightLog(

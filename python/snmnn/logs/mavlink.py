@@ -56,6 +56,7 @@ from typing import Any
 import numpy as np
 
 from snmnn.logs._streams import (
+    OMEGA_MAX_PARAM,
     P0_PA,
     Stream,
     altitude_to_pressure,
@@ -67,6 +68,7 @@ from snmnn.logs._streams import (
     quat_enu_flu_to_ned_frd,
     quat_ned_frd_to_enu_flu,
 )
+from snmnn.logs.dataflash import read_dataflash
 from snmnn.logs.flightlog import FlightLog, LogError
 
 try:  # the dialect with every message pymavlink knows (common + ardupilotmega + ...)
@@ -86,12 +88,10 @@ except ImportError:  # pragma: no cover - pymavlink's pure-Python fallback
         return int(c.crc)
 
 
-__all__ = ["OMEGA_MAX_PARAM", "read_tlog", "sniff_mavlink", "write_tlog"]
+__all__ = ["OMEGA_MAX_PARAM", "read_dataflash", "read_tlog", "sniff_mavlink", "write_tlog"]
 
 PathArg = str | PathLike[str]
 
-#: Parameter name under which :func:`write_tlog` stores ``omega_max`` (rev/min).
-OMEGA_MAX_PARAM = "SNMNN_OMEGA_MAX"
 #: G used for SCALED_IMU's milli-g (m/s^2).
 G0 = 9.80665
 #: A time_usec above this (us, about 2001-09-09 as Unix time) is a Unix time, not time since boot.
@@ -230,7 +230,7 @@ def _scan(data: bytes, wanted: set[int]) -> _Frames:
     fr = _Frames()
     n = len(data)
     p = 0
-    unpack_ts = struct.Struct(">Q").unpack_from
+    unpack_ts = struct.Struct(">q").unpack_from  # signed: garbage stays in int64
     sizes = {mid: _BY_ID[mid].size for mid in wanted}
     synced = True
     while p < n:
@@ -421,7 +421,7 @@ def read_tlog(
         tl, r = att
         q = quat_ned_frd_to_enu_flu(_vec(r, ["q1", "q2", "q3", "q4"]))
         streams["quat"] = Stream(
-            "quat", "ATTITUDE_QUATERNION.q1..q4", r["time_boot_ms"] * 1e-3, _unit(q)
+            "quat", "ATTITUDE_QUATERNION.q1..q4", r["time_boot_ms"] / 1e3, _unit(q)
         )
         boot_us = r["time_boot_ms"].astype(np.int64) * 1000
     else:
@@ -430,7 +430,7 @@ def read_tlog(
         tl, r = got
         q = euler_ned_to_quat(*(r[k].astype(np.float64) for k in ("roll", "pitch", "yaw")))
         streams["quat"] = Stream(
-            "quat", "ATTITUDE.roll/pitch/yaw", r["time_boot_ms"] * 1e-3, quat_ned_frd_to_enu_flu(q)
+            "quat", "ATTITUDE.roll/pitch/yaw", r["time_boot_ms"] / 1e3, quat_ned_frd_to_enu_flu(q)
         )
         boot_us = r["time_boot_ms"].astype(np.int64) * 1000
     offset_us = int(np.median(tl - boot_us))
@@ -438,8 +438,8 @@ def read_tlog(
     def boot_s(tlog: np.ndarray, stamp: np.ndarray | None) -> np.ndarray:
         """Boot time (s) from a message timestamp (us), or from the receive time."""
         if stamp is None or (stamp.shape[0] and float(np.median(stamp)) > _UNIX_US):
-            return (tlog - offset_us) * 1e-6
-        return stamp.astype(np.int64) * 1e-6
+            return (tlog - offset_us) / 1e6
+        return stamp.astype(np.int64) / 1e6
 
     # Rotor speeds.
     omega_src = "argument"
@@ -504,7 +504,7 @@ def read_tlog(
     if lp is None:
         raise LogError(f"{where}LOCAL_POSITION_NED: missing (no ground-truth local position)")
     tl, r = lp
-    t_lp = r["time_boot_ms"] * 1e-3
+    t_lp = r["time_boot_ms"] / 1e3
     streams["pos"] = Stream(
         "pos", "LOCAL_POSITION_NED.x/y/z", t_lp, ned_to_enu(_vec(r, ["x", "y", "z"]))
     )
@@ -522,7 +522,7 @@ def read_tlog(
     flags = int(np.bitwise_or.reduce(hi[1]["fields_updated"])) if hi is not None else 0
     sc = get("SCALED_IMU")
     for name, bits, fields, sc_scale in (
-        ("acc", 0x007, ["xacc", "yacc", "zacc"], G0 * 1e-3),
+        ("acc", 0x007, ["xacc", "yacc", "zacc"], G0 / 1e3),
         ("gyro", 0x038, ["xgyro", "ygyro", "zgyro"], 1e-3),
         ("mag", 0x1C0, ["xmag", "ymag", "zmag"], 1e-3),
     ):
@@ -540,7 +540,7 @@ def read_tlog(
             if name == "mag" and not np.any(v):
                 continue  # no magnetometer: SCALED_IMU sends zeros
             streams[name] = Stream(
-                name, f"SCALED_IMU.{'/'.join(fields)}", r["time_boot_ms"] * 1e-3, frd_to_flu(v)
+                name, f"SCALED_IMU.{'/'.join(fields)}", r["time_boot_ms"] / 1e3, frd_to_flu(v)
             )
     sp = get("SCALED_PRESSURE")
     if hi is not None and flags & 0x800:
@@ -556,7 +556,7 @@ def read_tlog(
         streams["baro_alt"] = Stream(
             "baro_alt",
             "SCALED_PRESSURE.press_abs",
-            r["time_boot_ms"] * 1e-3,
+            r["time_boot_ms"] / 1e3,
             _pressure_alt(r["press_abs"].astype(np.float64) * 100.0),
         )
     elif hi is not None and flags & 0x200:
@@ -575,7 +575,7 @@ def read_tlog(
         keep = r["fix_type"] >= 3
         if np.any(keep):
             tl, r = tl[keep], r[keep]
-            lla = np.stack([r["lat"] * 1e-7, r["lon"] * 1e-7, r["alt"] * 1e-3], axis=1)
+            lla = np.stack([r["lat"] / 1e7, r["lon"] / 1e7, r["alt"] / 1e3], axis=1)
             streams["gps_lla"] = Stream(
                 "gps_lla", "GPS_RAW_INT.lat/lon/alt", boot_s(tl, r["time_usec"]), lla
             )
@@ -586,24 +586,20 @@ def read_tlog(
             keep = (r["lat"] != 0) | (r["lon"] != 0)
             if np.any(keep):
                 r = r[keep]
-                lla = np.stack([r["lat"] * 1e-7, r["lon"] * 1e-7, r["alt"] * 1e-3], axis=1)
+                lla = np.stack([r["lat"] / 1e7, r["lon"] / 1e7, r["alt"] / 1e3], axis=1)
                 streams["gps_lla"] = Stream(
-                    "gps_lla", "GLOBAL_POSITION_INT.lat/lon/alt", r["time_boot_ms"] * 1e-3, lla
+                    "gps_lla", "GLOBAL_POSITION_INT.lat/lon/alt", r["time_boot_ms"] / 1e3, lla
                 )
     if origin is None:
         og = get("GPS_GLOBAL_ORIGIN")
         if og is not None:
             r = og[1][-1]
             origin = (
-                float(r["latitude"]) * 1e-7,
-                float(r["longitude"]) * 1e-7,
-                float(r["altitude"]) * 1e-3,
+                float(r["latitude"]) / 1e7,
+                float(r["longitude"]) / 1e7,
+                float(r["altitude"]) / 1e3,
             )
 
-    if om is None:
-        finite = streams["rpm"].values[np.isfinite(streams["rpm"].values)]
-        om = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
-        omega_src = "largest measured rpm"
     meta = {
         "source": str(p),
         "format": "tlog",
@@ -617,7 +613,7 @@ def read_tlog(
         clock="quat",
         rate_hz=rate_hz,
         max_bad_fraction=max_bad_fraction,
-        omega_max=float(om),
+        omega_max=om,
         rpm_source=rpm_source,
         origin=origin,
         meta=meta,
