@@ -431,6 +431,9 @@ def read_crazyflie(
                                   f"extra['rpm_valid']", stacklevel=2)
     n_drop = (~rpm_valid[sel]).sum(axis=0)
     n_drop[faulty] = 0
+    if faulty and rpm_dropouts == "raise":
+        raise LogError(f"{where}: rpm: RPM-deck dropouts: channel(s) "
+                       f"{', '.join(f'rpm.m{i + 1}' for i in faulty)} read far below the other motors")
     if rpm_dropouts not in ("mask", "drop", "raise"):
         raise LogError(f"{where}: rpm_dropouts must be 'mask', 'drop' or 'raise', got {rpm_dropouts!r}")
     if n_drop.any():
