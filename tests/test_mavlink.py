@@ -645,8 +645,7 @@ def test_dataflash_bad_files(tmp_path: Path) -> None:
     log = _synthetic(2.0)
     data = _dataflash_bytes(log)
     (tmp_path / "cut.bin").write_bytes(data[: len(data) // 2 + 5])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with pytest.warns(UserWarning, match="truncated"):
         got = read_dataflash(tmp_path / "cut.bin")
     assert 0.4 * len(log) < len(got) < 0.6 * len(log)
 

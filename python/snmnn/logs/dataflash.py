@@ -23,7 +23,9 @@ omega_max  the argument, else PARM ``SNMNN_OMEGA_MAX``, else the largest measure
 =========  ======================================================================
 
 pymavlink reports framing problems on stdout/stderr; they are captured and
-re-issued as one warning naming the file.
+re-issued as one warning naming the file. A cut-off last message (or
+trailing garbage) is reported in a warning, or raises LogError when it is more
+than ``max_bad_fraction`` of the file.
 """
 
 from __future__ import annotations
@@ -74,8 +76,11 @@ _FIELDS: dict[str, list[str]] = {
 _INSTANCE_FIELDS = ("I", "C", "Instance")
 
 
-def _collect(path: Path, where: str) -> tuple[dict[str, dict[str, list[Any]]], str]:
-    """Read the wanted messages: {type: {"TimeUS": [...], "inst": [...], field: [...]}}."""
+def _collect(path: Path, where: str) -> tuple[dict[str, dict[str, list[Any]]], str, dict[int, int]]:
+    """Read the wanted messages: {type: {"TimeUS": [...], "inst": [...], field: [...]}}.
+
+    Also returns what pymavlink printed and the length (bytes) of each message type id.
+    """
     from pymavlink import DFReader
 
     out: dict[str, dict[str, list[Any]]] = {}
@@ -105,6 +110,7 @@ def _collect(path: Path, where: str) -> tuple[dict[str, dict[str, list[Any]]], s
                 cols["inst"].append(inst)
                 for f in _FIELDS[name]:
                     cols[f].append(getattr(m, f, np.nan) if f in names else np.nan)
+            lengths = {k: int(f.len) for k, f in reader.formats.items()}
             reader.filehandle.close()
     except LogError:
         raise
@@ -112,7 +118,24 @@ def _collect(path: Path, where: str) -> tuple[dict[str, dict[str, list[Any]]], s
         raise LogError(
             f"{where}not a readable DataFlash log ({type(exc).__name__}: {exc})"
         ) from None
-    return out, noise.getvalue().strip()
+    return out, noise.getvalue().strip(), lengths
+
+
+def _incomplete_tail(path: Path, lengths: dict[int, int]) -> int:
+    """Bytes after the last complete message (a cut-off message or trailing garbage)."""
+    with open(path, "rb") as fh:
+        fh.seek(0, 2)
+        n = fh.tell()
+        start = max(0, n - 4096)
+        fh.seek(start)
+        tail = fh.read()
+    p = tail.rfind(b"\xa3\x95")
+    while p >= 0:
+        if p + 2 < len(tail) and tail[p + 2] in lengths:
+            end = start + p + lengths[tail[p + 2]]
+            return n - end if end <= n else n - (start + p)
+        p = tail.rfind(b"\xa3\x95", 0, p)
+    return 0
 
 
 def _arr(cols: dict[str, list[Any]], names: list[str]) -> np.ndarray:
@@ -158,7 +181,17 @@ def read_dataflash(
     with open(p, "rb") as fh:
         if fh.read(2) != b"\xa3\x95":
             raise LogError(f"{where}not a DataFlash log (no 0xA3 0x95 message header at the start)")
-    msgs, noise = _collect(p, where)
+    msgs, noise, lengths = _collect(p, where)
+    lost = _incomplete_tail(p, lengths)
+    if lost > max_bad_fraction * size:
+        raise LogError(
+            f"{where}corrupt: the last {lost} of {size} bytes are not complete DataFlash messages"
+        )
+    if lost:
+        warnings.warn(
+            f"{where}truncated: the last {lost} bytes are not a complete message, dropped",
+            stacklevel=2,
+        )
     if noise:
         lines = noise.splitlines()
         warnings.warn(
