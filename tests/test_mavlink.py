@@ -662,3 +662,26 @@ def test_dataflash_garbage_never_crashes(blob: bytes) -> None:
             warnings.simplefilter("ignore")
             with pytest.raises(LogError):
                 read_dataflash(path)
+
+
+def test_attitude_euler_fallback_and_global_position(tmp_path: Path) -> None:
+    w = _TlogWriter()
+    mav = w.mav
+    for k in range(100):
+        ms = 1000 + 20 * k
+        t = ms / 1000
+        w.add(t, mav.esc_telemetry_1_to_4_encode(*([[0] * 4] * 4), [9000] * 4, [0] * 4))
+        # NED roll 0, pitch 0, yaw +90 deg: nose east, i.e. the ENU/FLU identity.
+        w.add(t, mav.attitude_encode(ms, 0.0, 0.0, np.pi / 2, 0, 0, 0))
+        w.add(t, mav.local_position_ned_encode(ms, 1.0, 2.0, -3.0, 0, 0, 0))
+        w.add(
+            t,
+            mav.global_position_int_encode(ms, 129716000 + k, 775946000, 921500, 1500, 0, 0, 0, 0),
+        )
+    got = read_tlog(w.save(tmp_path / "att.tlog"))
+    assert got.meta["fields"]["quat"] == "ATTITUDE.roll/pitch/yaw"
+    assert np.max(_quat_close(got.quat, np.array([[1.0, 0, 0, 0]]))) < 1e-6  # float32 yaw
+    assert np.allclose(got.pos, [2.0, 1.0, 3.0])
+    assert got.meta["fields"]["gps_lla"] == "GLOBAL_POSITION_INT.lat/lon/alt"
+    assert np.allclose(got.gps_lla[:, 0], (129716000 + np.arange(100)) / 1e7, rtol=0, atol=1e-12)
+    assert np.allclose(got.gps_lla[:, 2], 921.5)
