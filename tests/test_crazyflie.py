@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from snmnn import LogError, load_log
 from snmnn.logs.crazyflie import OMEGA_MAX_BRUSHED, read_crazyflie, read_events
 

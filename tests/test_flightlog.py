@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 import snmnn
 from snmnn import FlightLog, LogError, load_log, split_flights
 from snmnn.logs.flightlog import slerp
@@ -21,11 +20,11 @@ def make_log(n: int = 50, rate: float = 10.0, seed: int = 0, **extra_fields) -> 
     t = np.arange(n) / rate + 3.25
     q = rng.normal(size=(n, 4)) * 0.05 + np.array([1.0, 0, 0, 0])
     q /= np.linalg.norm(q, axis=1)[:, None]
-    fields = dict(
-        t=t, rpm=rng.uniform(15000, 22000, (n, 4)), pos=rng.normal(size=(n, 3)), quat=q,
-        acc=rng.normal(size=(n, 3)), gyro=rng.normal(size=(n, 3)), baro_alt=rng.normal(size=n),
-        omega_max=24000.0, meta={"source": "synthetic.log"},
-    )
+    fields = {
+        "t": t, "rpm": rng.uniform(15000, 22000, (n, 4)), "pos": rng.normal(size=(n, 3)), "quat": q,
+        "acc": rng.normal(size=(n, 3)), "gyro": rng.normal(size=(n, 3)),
+        "baro_alt": rng.normal(size=n), "omega_max": 24000.0, "meta": {"source": "synthetic.log"},
+    }
     fields.update(extra_fields)
     return FlightLog(**fields)
 
@@ -175,7 +174,7 @@ def test_csv_round_trip_exact(tmp_path) -> None:
     assert set(back.extra) == {"est_pos", "vbat"}
     for k, v in log.extra.items():
         np.testing.assert_array_equal(back.extra[k], v)
-    header = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")][0].split(",")
+    header = next(ln for ln in path.read_text().splitlines() if not ln.startswith("#")).split(",")
     assert header[:12] == ["t", "w1", "w2", "w3", "w4", "x", "y", "z", "qw", "qx", "qy", "qz"]
 
 

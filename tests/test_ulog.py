@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from snmnn import LogError, load_log
 from snmnn.logs.ulog import OMEGA_MAX_PX4, ned_frd_to_enu_flu
 
@@ -35,7 +34,7 @@ def test_conversion_maps_every_body_axis(seed: int) -> None:
     q_ned = rng.normal(size=4)
     q_ned /= np.linalg.norm(q_ned)
     q_enu = ned_frd_to_enu_flu(q_ned)
-    ned_to_enu = lambda v: np.array([v[1], v[0], -v[2]])  # noqa: E731
+    ned_to_enu = lambda v: np.array([v[1], v[0], -v[2]])
     for v_flu in np.eye(3):
         v_frd = np.array([v_flu[0], -v_flu[1], -v_flu[2]])
         np.testing.assert_allclose(rotate(q_enu, v_flu), ned_to_enu(rotate(q_ned, v_frd)), atol=1e-12)

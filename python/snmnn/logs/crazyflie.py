@@ -37,8 +37,14 @@ import numpy as np
 
 from snmnn.logs.flightlog import FlightLog, LogError, interp_linear
 
-__all__ = ["CF_MAGIC", "CrazyflieEvents", "OMEGA_MAX_BRUSHED", "read_crazyflie", "read_events",
-           "sniff_crazyflie"]
+__all__ = [
+    "CF_MAGIC",
+    "OMEGA_MAX_BRUSHED",
+    "CrazyflieEvents",
+    "read_crazyflie",
+    "read_events",
+    "sniff_crazyflie",
+]
 
 CF_MAGIC = 0xBC
 #: Standard gravity (m/s^2): the Crazyflie's accelerometer reports in g.

@@ -67,7 +67,7 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     if mav is not None:
         try:
             kind = mav.sniff_mavlink(head)
-        except Exception:  # a sniffer must not take the dispatcher down
+        except Exception:  # noqa: BLE001 - a sniffer must not take the dispatcher down
             kind = None
         if kind in ("tlog", "dataflash"):
             return str(kind)

@@ -334,7 +334,7 @@ def read_ulog(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             ulog = ULog(os.fspath(path))
-    except Exception as exc:  # pyulog raises bare Exceptions/IndexErrors on corrupt data
+    except Exception as exc:  # noqa: BLE001 - pyulog raises bare Exception/IndexError/struct.error
         raise LogError(f"{where}: corrupt ULog ({type(exc).__name__}: {exc})") from None
     tp = _Topics(ulog, where, max_bad_fraction)
     params = dict(ulog.initial_parameters)
