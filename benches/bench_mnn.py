@@ -14,9 +14,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "tests"))
-from reference_mnn import ReferenceMNN  # noqa: E402
-
-from snmnn import SNMNN  # noqa: E402
+from reference_mnn import ReferenceMNN
+from snmnn import SNMNN
 
 
 def main() -> None:

@@ -8,9 +8,8 @@ import threading
 
 import numpy as np
 import pytest
-from reference_mnn import ReferenceMNN
-
 import snmnn
+from reference_mnn import ReferenceMNN
 from snmnn import SNMNN
 
 

@@ -76,7 +76,8 @@ def read_model_file(path: str | os.PathLike[str], kind: str) -> tuple[dict[str, 
     if version > VERSION or version < 1:
         raise ValueError(f"{name}: format version {version} is not supported (this snmnn reads 1..{VERSION})")
     if not isinstance(meta, dict):
-        raise ValueError(f"{name}: header __meta__ is not a JSON object")
+        # a malformed file is a ValueError by contract, whatever the cause
+        raise ValueError(f"{name}: header __meta__ is not a JSON object")  # noqa: TRY004
     for k, v in arrays.items():
         if v.dtype.kind not in "fiu":
             raise ValueError(f"{name}: array {k!r} has dtype {v.dtype}, expected a numeric array")
