@@ -7,7 +7,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
-__all__: list[str]
+__all__ = ["Mnn", "TrainingError", "__version__"]
 
 class TrainingError(RuntimeError): ...
 
