@@ -1,0 +1,164 @@
+"""Figures (matplotlib): training loss, trajectories, error over time, RMSE per gamma.
+
+Every function takes plain arrays (so it works on any estimator's output),
+returns its :class:`matplotlib.figure.Figure`, and writes it too when given
+``path`` (the format follows the extension: .png, .svg, .pdf). The figures
+are built with the object-oriented API on a private canvas, so they work
+with any backend, in notebooks and headless.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+__all__ = ["plot_error", "plot_gamma_sweep", "plot_loss", "plot_trajectory", "save"]
+
+#: Colours by series name, so the same estimator looks the same everywhere.
+_COLOURS = {
+    "truth": "black",
+    "SN-MNN": "tab:blue",
+    "MNN": "tab:red",
+    "fused": "tab:green",
+    "physics": "tab:purple",
+    "hold": "tab:gray",
+}
+
+
+def _colour(name: str, i: int) -> str:
+    for key, c in _COLOURS.items():
+        if name.startswith(key):
+            return c
+    return f"C{i % 10}"
+
+
+def _figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save(fig: Figure, path: str | os.PathLike[str], dpi: int = 100) -> None:
+    """Writes ``fig`` to ``path`` (format from the extension)."""
+    fig.savefig(os.fspath(path), dpi=dpi)
+
+
+def _finish(fig: Figure, path: str | os.PathLike[str] | None) -> Figure:
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+def plot_loss(histories: Mapping[str, Sequence[float]], *, title: str = "Training loss",
+              path: str | os.PathLike[str] | None = None) -> Figure:
+    """Mean squared error per epoch of each training run.
+
+    Args:
+        histories: name -> per-epoch loss, e.g. {"SN-MNN (gamma=1)": [...], "MNN": [...]}.
+        title: axes title.
+        path: where to write the figure, if given.
+    """
+    fig = _figure(6.4, 4.0)
+    ax = fig.add_subplot()
+    for i, (name, loss) in enumerate(histories.items()):
+        loss = np.asarray(loss, dtype=float)
+        ax.plot(np.arange(1, loss.size + 1), loss, marker="o", ms=3, label=name, color=_colour(name, i))
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("mean squared error (standardised units)")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    return _finish(fig, path)
+
+
+def plot_trajectory(truth: np.ndarray, estimates: Mapping[str, np.ndarray], *,
+                    title: str = "Trajectory", path: str | os.PathLike[str] | None = None) -> Figure:
+    """3-D trajectory and top view (east-north) of the truth and estimates.
+
+    Args:
+        truth: (N, 3) ENU metres.
+        estimates: name -> (M, 3) ENU metres (any lengths; NaN rows are gaps).
+    """
+    truth = np.asarray(truth, dtype=float)
+    fig = _figure(11.0, 4.8)
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    ax2 = fig.add_subplot(1, 2, 2)
+    series = {"truth": truth, **{k: np.asarray(v, dtype=float) for k, v in estimates.items()}}
+    for i, (name, p) in enumerate(series.items()):
+        style = {"color": _colour(name, i), "lw": 2.0 if name == "truth" else 1.2,
+                 "ls": "-" if name == "truth" else "--", "label": name}
+        ax3.plot(p[:, 0], p[:, 1], p[:, 2], **style)
+        ax2.plot(p[:, 0], p[:, 1], **style)
+    ax3.set_xlabel("east (m)")
+    ax3.set_ylabel("north (m)")
+    ax3.set_zlabel("up (m)")
+    ax3.set_title(f"{title}: 3-D")
+    ax2.set_xlabel("east (m)")
+    ax2.set_ylabel("north (m)")
+    ax2.set_aspect("equal", adjustable="datalim")
+    ax2.set_title(f"{title}: top view")
+    ax2.grid(True, alpha=0.3)
+    ax2.legend(fontsize="small")
+    return _finish(fig, path)
+
+
+def plot_error(t: np.ndarray, errors: Mapping[str, np.ndarray], *,
+               outages: Sequence[tuple[float, float]] = (), title: str = "Position error",
+               path: str | os.PathLike[str] | None = None) -> Figure:
+    """Position error norm over time, GPS-denied windows shaded.
+
+    Args:
+        t: (N,) seconds. errors: name -> (N,) metres (NaN where undefined).
+        outages: (t0, t1) windows without GPS, drawn as shaded spans.
+    """
+    t = np.asarray(t, dtype=float)
+    fig = _figure(8.0, 4.0)
+    ax = fig.add_subplot()
+    for j, (t0, t1) in enumerate(outages):
+        ax.axvspan(t0, t1, color="orange", alpha=0.15, label="GPS denied" if j == 0 else None)
+    for i, (name, e) in enumerate(errors.items()):
+        ax.plot(t, np.asarray(e, dtype=float), label=name, color=_colour(name, i), lw=1.2)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("position error (m)")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    return _finish(fig, path)
+
+
+def plot_gamma_sweep(gammas: Sequence[float | None], rmse: Mapping[str, Sequence[float]], *,
+                     title: str = "RMSE per gamma", ylabel: str = "RMSE (m)",
+                     path: str | os.PathLike[str] | None = None) -> Figure:
+    """A metric against the Lipschitz bound gamma (log axis); ``None`` (the
+    plain MNN) is drawn as a dashed horizontal reference line.
+
+    Args:
+        gammas: the swept values, in the order of each series.
+        rmse: metric name -> one value per gamma (may hold NaN).
+    """
+    fig = _figure(6.4, 4.0)
+    ax = fig.add_subplot()
+    finite = [i for i, g in enumerate(gammas) if g is not None]
+    xs = np.array([gammas[i] for i in finite], dtype=float)
+    order = np.argsort(xs)
+    for i, (name, vals) in enumerate(rmse.items()):
+        vals = np.asarray(vals, dtype=float)
+        colour = f"C{i % 10}"
+        if finite:
+            ax.plot(xs[order], vals[finite][order], marker="o", label=name, color=colour)
+        for j, g in enumerate(gammas):
+            if g is None and math.isfinite(vals[j]):
+                ax.axhline(vals[j], color=colour, ls="--", lw=1, label=f"{name}, plain MNN")
+    ax.set_xscale("log")
+    ax.set_xlabel("Lipschitz bound gamma (standardised units)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small")
+    return _finish(fig, path)
