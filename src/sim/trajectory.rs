@@ -432,7 +432,7 @@ fn random_segments(p: &PatternParams, duration: f64, rng: &mut Rng) -> Vec<Segme
         } else {
             0.0
         };
-        t += 1.5 * d / v + pause;
+        t += 1.875 * d / v + pause;
         points.push(next);
         speeds.push(v);
         yaws.push(yaw);
@@ -463,7 +463,9 @@ fn random_segments(p: &PatternParams, duration: f64, rng: &mut Rng) -> Vec<Segme
                 // Sharper turns are taken slower.
                 let k = 0.6 * (0.5 * (1.0 + cosang)).max(0.0);
                 if let Some(slot) = vels.get_mut(i) {
+                    // Climbs and descents stop at each waypoint (no vertical overshoot).
                     *slot = dir * (vmin * k);
+                    slot.z = 0.0;
                 }
             }
         }
@@ -481,7 +483,8 @@ fn random_segments(p: &PatternParams, duration: f64, rng: &mut Rng) -> Vec<Segme
         };
         let v = speeds.get(i).copied().unwrap_or(p.max_speed);
         let d = (b - a).norm().max(0.2);
-        let dur = (1.5 * d / v).max(1.0);
+        // A stop-to-stop leg peaks at the leg speed v.
+        let dur = (1.875 * d / v).max(1.0);
         let yaw = (
             yaws.get(i).copied().unwrap_or(0.0),
             yaws.get(i + 1).copied().unwrap_or(0.0),
