@@ -1,1 +1,0 @@
-//! WGS-84 geodesy (see SPEC §5).

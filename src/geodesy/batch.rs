@@ -1,0 +1,422 @@
+//! Slice-level (vectorised) conversions with input validation, used by the
+//! Python binding. Every entry point returns [`Result`] and never panics.
+
+use std::f64::consts::FRAC_PI_2;
+
+use super::{ecef_to_geodetic, geodetic_to_ecef, Ellipsoid, LocalFrame, MapProjection};
+use super::{enu_to_ned, ned_to_enu};
+use crate::error::{Error, Result};
+
+/// Largest accepted ECEF coordinate magnitude, metres (1e20 m, far beyond any
+/// orbit). Above it the squares inside the closed-form inverse lose range.
+pub const MAX_ECEF: f64 = 1e20;
+
+/// Below this many points a conversion runs on the calling thread only.
+const PARALLEL_MIN_POINTS: usize = 65_536;
+
+/// The unit of the angles (latitudes, longitudes) in and out of a batch call.
+/// Metres are always metres.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AngleUnit {
+    /// Radians.
+    Radians,
+    /// Degrees.
+    Degrees,
+}
+
+impl AngleUnit {
+    fn to_rad(self, value: f64) -> f64 {
+        match self {
+            AngleUnit::Radians => value,
+            AngleUnit::Degrees => value.to_radians(),
+        }
+    }
+
+    fn from_rad(self, value: f64) -> f64 {
+        match self {
+            AngleUnit::Radians => value,
+            AngleUnit::Degrees => value.to_degrees(),
+        }
+    }
+
+    /// A right angle in this unit.
+    fn quarter_turn(self) -> f64 {
+        match self {
+            AngleUnit::Radians => FRAC_PI_2,
+            AngleUnit::Degrees => 90.0,
+        }
+    }
+
+    fn symbol(self) -> &'static str {
+        match self {
+            AngleUnit::Radians => "rad",
+            AngleUnit::Degrees => "deg",
+        }
+    }
+}
+
+/// Which conversion a [`Conversion`] applies to each `[f64; 3]` point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transform {
+    /// `[lat, lon, h]` -> ECEF.
+    GeodeticToEcef,
+    /// ECEF -> `[lat, lon, h]`.
+    EcefToGeodetic,
+    /// ECEF -> ENU about the origin.
+    EcefToEnu,
+    /// ENU about the origin -> ECEF.
+    EnuToEcef,
+    /// ECEF -> NED about the origin.
+    EcefToNed,
+    /// NED about the origin -> ECEF.
+    NedToEcef,
+    /// ENU about the origin -> `[lat, lon, h]`.
+    EnuToGeodetic,
+    /// `[lat, lon, h]` -> ENU about the origin.
+    GeodeticToEnu,
+    /// NED about the origin -> `[lat, lon, h]`.
+    NedToGeodetic,
+    /// `[lat, lon, h]` -> NED about the origin.
+    GeodeticToNed,
+}
+
+impl Transform {
+    /// All transforms, with their names as used by the Python layer.
+    pub const ALL: [(&'static str, Transform); 10] = [
+        ("geodetic_to_ecef", Transform::GeodeticToEcef),
+        ("ecef_to_geodetic", Transform::EcefToGeodetic),
+        ("ecef_to_enu", Transform::EcefToEnu),
+        ("enu_to_ecef", Transform::EnuToEcef),
+        ("ecef_to_ned", Transform::EcefToNed),
+        ("ned_to_ecef", Transform::NedToEcef),
+        ("enu_to_geodetic", Transform::EnuToGeodetic),
+        ("geodetic_to_enu", Transform::GeodeticToEnu),
+        ("ned_to_geodetic", Transform::NedToGeodetic),
+        ("geodetic_to_ned", Transform::GeodeticToNed),
+    ];
+
+    /// Looks a transform up by its name (`"enu_to_geodetic"`, ...).
+    pub fn from_name(name: &str) -> Result<Transform> {
+        Transform::ALL
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, t)| *t)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Transform::ALL.iter().map(|(n, _)| *n).collect();
+                Error::invalid(
+                    "transform",
+                    format!("unknown conversion {name:?}, expected one of {names:?}"),
+                )
+            })
+    }
+
+    /// Whether the transform is about a local origin.
+    pub fn needs_origin(self) -> bool {
+        !matches!(self, Transform::GeodeticToEcef | Transform::EcefToGeodetic)
+    }
+
+    fn input_is_geodetic(self) -> bool {
+        matches!(
+            self,
+            Transform::GeodeticToEcef | Transform::GeodeticToEnu | Transform::GeodeticToNed
+        )
+    }
+
+    fn input_is_ecef(self) -> bool {
+        matches!(
+            self,
+            Transform::EcefToGeodetic | Transform::EcefToEnu | Transform::EcefToNed
+        )
+    }
+}
+
+/// A validated conversion: the transform, the ellipsoid, the angle unit and,
+/// for the local frames, the origin's frame computed once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Conversion {
+    transform: Transform,
+    ell: Ellipsoid,
+    unit: AngleUnit,
+    frame: Option<LocalFrame>,
+}
+
+impl Conversion {
+    /// Builds a conversion. `origin` is `(lat0, lon0, h0)` in `unit` and metres;
+    /// it is required for the local-frame transforms and must be `None` for the
+    /// others.
+    pub fn new(
+        transform: Transform,
+        origin: Option<[f64; 3]>,
+        ell: &Ellipsoid,
+        unit: AngleUnit,
+    ) -> Result<Conversion> {
+        ell.validate()?;
+        let frame = match (transform.needs_origin(), origin) {
+            (true, Some([lat0, lon0, h0])) => {
+                check_scalar("lat0", lat0)?;
+                check_scalar("lon0", lon0)?;
+                check_scalar("h0", h0)?;
+                check_latitude("lat0", lat0, unit)?;
+                Some(LocalFrame::new(
+                    unit.to_rad(lat0),
+                    unit.to_rad(lon0),
+                    h0,
+                    ell,
+                ))
+            }
+            (true, None) => {
+                return Err(Error::invalid(
+                    "origin",
+                    "this conversion needs an origin (lat0, lon0, h0)",
+                ))
+            }
+            (false, Some(_)) => {
+                return Err(Error::invalid(
+                    "origin",
+                    "this conversion takes no origin",
+                ))
+            }
+            (false, None) => None,
+        };
+        Ok(Conversion {
+            transform,
+            ell: *ell,
+            unit,
+            frame,
+        })
+    }
+
+    /// Converts one point (no validation).
+    pub fn point(&self, p: [f64; 3]) -> [f64; 3] {
+        let unit = self.unit;
+        let ell = &self.ell;
+        let geodetic_in = |p: [f64; 3]| [unit.to_rad(p[0]), unit.to_rad(p[1]), p[2]];
+        let geodetic_out = |g: [f64; 3]| [unit.from_rad(g[0]), unit.from_rad(g[1]), g[2]];
+        match (self.transform, &self.frame) {
+            (Transform::GeodeticToEcef, _) => {
+                let [lat, lon, h] = geodetic_in(p);
+                geodetic_to_ecef(lat, lon, h, ell)
+            }
+            (Transform::EcefToGeodetic, _) => geodetic_out(ecef_to_geodetic(p[0], p[1], p[2], ell)),
+            (Transform::EcefToEnu, Some(f)) => f.ecef_to_enu(p),
+            (Transform::EnuToEcef, Some(f)) => f.enu_to_ecef(p),
+            (Transform::EcefToNed, Some(f)) => enu_to_ned(f.ecef_to_enu(p)),
+            (Transform::NedToEcef, Some(f)) => f.enu_to_ecef(ned_to_enu(p)),
+            (Transform::EnuToGeodetic, Some(f)) => geodetic_out(f.enu_to_geodetic(p)),
+            (Transform::GeodeticToEnu, Some(f)) => f.geodetic_to_enu(geodetic_in(p)),
+            (Transform::NedToGeodetic, Some(f)) => geodetic_out(f.enu_to_geodetic(ned_to_enu(p))),
+            (Transform::GeodeticToNed, Some(f)) => enu_to_ned(f.geodetic_to_enu(geodetic_in(p))),
+            // `new` guarantees a frame for the local transforms.
+            (_, None) => [f64::NAN; 3],
+        }
+    }
+
+    /// Checks the input points: every value finite, latitudes within
+    /// [-90, 90] deg for geodetic input, ECEF coordinates below [`MAX_ECEF`].
+    /// `name` is the argument's name for the error message.
+    pub fn check(&self, name: &str, input: &[[f64; 3]]) -> Result<()> {
+        for (row, p) in input.iter().enumerate() {
+            if let Some(col) = p.iter().position(|v| !v.is_finite()) {
+                return Err(Error::NonFinite {
+                    name: name.to_string(),
+                    index: 3 * row + col,
+                });
+            }
+            if self.transform.input_is_geodetic() {
+                check_latitude_row(name, row, p[0], self.unit)?;
+            } else if self.transform.input_is_ecef() && p.iter().any(|v| v.abs() > MAX_ECEF) {
+                return Err(Error::invalid(
+                    name,
+                    format!("row {row}: ECEF coordinate beyond {MAX_ECEF:e} m: {p:?}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Converts `input` into `out` (same length), using up to `threads` threads
+    /// (`None`: the machine's parallelism, at most 8) for large inputs. No
+    /// validation beyond the lengths: call [`Conversion::check`] first.
+    pub fn run(
+        &self,
+        input: &[[f64; 3]],
+        out: &mut [[f64; 3]],
+        threads: Option<usize>,
+    ) -> Result<()> {
+        if input.len() != out.len() {
+            return Err(Error::shape(
+                "out",
+                format!("({}, 3)", input.len()),
+                format!("({}, 3)", out.len()),
+            ));
+        }
+        par_map(input, out, threads, |p| self.point(p));
+        Ok(())
+    }
+
+    /// [`Conversion::check`] then [`Conversion::run`] into a new vector.
+    pub fn apply(
+        &self,
+        name: &str,
+        input: &[[f64; 3]],
+        threads: Option<usize>,
+    ) -> Result<Vec<[f64; 3]>> {
+        self.check(name, input)?;
+        let mut out = vec![[0.0; 3]; input.len()];
+        self.run(input, &mut out, threads)?;
+        Ok(out)
+    }
+}
+
+/// PX4's `map_project` over points `[lat, lon]` (in `unit`) about `(lat0, lon0)`:
+/// returns `[north, east]` metres. Validates the reference and every point.
+pub fn map_project(
+    name: &str,
+    latlon: &[[f64; 2]],
+    lat0: f64,
+    lon0: f64,
+    unit: AngleUnit,
+    threads: Option<usize>,
+) -> Result<Vec<[f64; 2]>> {
+    let proj = projection(lat0, lon0, unit)?;
+    for (row, p) in latlon.iter().enumerate() {
+        if let Some(col) = p.iter().position(|v| !v.is_finite()) {
+            return Err(Error::NonFinite {
+                name: name.to_string(),
+                index: 2 * row + col,
+            });
+        }
+        check_latitude_row(name, row, p[0], unit)?;
+    }
+    let mut out = vec![[0.0; 2]; latlon.len()];
+    par_map(latlon, &mut out, threads, |p| {
+        proj.project(unit.to_rad(p[0]), unit.to_rad(p[1]))
+    });
+    Ok(out)
+}
+
+/// PX4's `map_reproject` over local `[north, east]` metres about `(lat0, lon0)`:
+/// returns `[lat, lon]` in `unit`. Validates the reference and every point.
+pub fn map_reproject(
+    name: &str,
+    xy: &[[f64; 2]],
+    lat0: f64,
+    lon0: f64,
+    unit: AngleUnit,
+    threads: Option<usize>,
+) -> Result<Vec<[f64; 2]>> {
+    let proj = projection(lat0, lon0, unit)?;
+    if let Some(index) = xy.as_flattened().iter().position(|v| !v.is_finite()) {
+        return Err(Error::NonFinite {
+            name: name.to_string(),
+            index,
+        });
+    }
+    let mut out = vec![[0.0; 2]; xy.len()];
+    par_map(xy, &mut out, threads, |p| {
+        let [lat, lon] = proj.reproject(p[0], p[1]);
+        [unit.from_rad(lat), unit.from_rad(lon)]
+    });
+    Ok(out)
+}
+
+fn projection(lat0: f64, lon0: f64, unit: AngleUnit) -> Result<MapProjection> {
+    check_scalar("lat0", lat0)?;
+    check_scalar("lon0", lon0)?;
+    check_latitude("lat0", lat0, unit)?;
+    Ok(MapProjection::new(unit.to_rad(lat0), unit.to_rad(lon0)))
+}
+
+fn check_scalar(name: &str, value: f64) -> Result<()> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            name,
+            format!("must be finite, got {value}"),
+        ))
+    }
+}
+
+fn check_latitude(name: &str, lat: f64, unit: AngleUnit) -> Result<()> {
+    let limit = unit.quarter_turn();
+    if (-limit..=limit).contains(&lat) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            name,
+            format!(
+                "latitude {lat} {} outside [-{limit}, {limit}] {}",
+                unit.symbol(),
+                unit.symbol()
+            ),
+        ))
+    }
+}
+
+fn check_latitude_row(name: &str, row: usize, lat: f64, unit: AngleUnit) -> Result<()> {
+    let limit = unit.quarter_turn();
+    if (-limit..=limit).contains(&lat) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            name,
+            format!(
+                "row {row}: latitude {lat} {} outside [-{limit}, {limit}] {}",
+                unit.symbol(),
+                unit.symbol()
+            ),
+        ))
+    }
+}
+
+/// `out[i] = f(input[i])`, split over scoped threads for large inputs.
+/// The caller guarantees equal lengths.
+fn par_map<const N: usize, const M: usize, F>(
+    input: &[[f64; N]],
+    out: &mut [[f64; M]],
+    threads: Option<usize>,
+    f: F,
+) where
+    F: Fn([f64; N]) -> [f64; M] + Sync,
+{
+    let threads = threads
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+                .min(8)
+        })
+        .max(1);
+    if threads == 1 || input.len() < PARALLEL_MIN_POINTS {
+        for (o, p) in out.iter_mut().zip(input) {
+            *o = f(*p);
+        }
+        return;
+    }
+    let chunk = input.len().div_ceil(threads);
+    let serial = |inp: &[[f64; N]], outp: &mut [[f64; M]]| {
+        for (o, p) in outp.iter_mut().zip(inp) {
+            *o = f(*p);
+        }
+    };
+    // `spawn_scoped` reports a failed thread creation instead of panicking;
+    // the chunks it could not hand out run afterwards on this thread.
+    let mut failed = Vec::new();
+    std::thread::scope(|scope| {
+        for (i, (inp, outp)) in input.chunks(chunk).zip(out.chunks_mut(chunk)).enumerate() {
+            let serial = &serial;
+            let spawned = std::thread::Builder::new()
+                .spawn_scoped(scope, move || serial(inp, outp));
+            if spawned.is_err() {
+                failed.push(i);
+            }
+        }
+    });
+    for i in failed {
+        let (lo, hi) = (i * chunk, ((i + 1) * chunk).min(input.len()));
+        if let (Some(inp), Some(outp)) = (input.get(lo..hi), out.get_mut(lo..hi)) {
+            serial(inp, outp);
+        }
+    }
+}
