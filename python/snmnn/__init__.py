@@ -1,6 +1,7 @@
 """snmnn: spectrally normalised memory neuron networks for GPS-denied multirotors."""
 
+from snmnn import geodesy
 from snmnn._core import TrainingError, __version__
 from snmnn.logs import FlightLog, LogError
 
-__all__ = ["FlightLog", "LogError", "TrainingError", "__version__"]
+__all__ = ["FlightLog", "LogError", "TrainingError", "__version__", "geodesy"]
