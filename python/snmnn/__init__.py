@@ -3,5 +3,6 @@
 from snmnn import geodesy
 from snmnn._core import TrainingError, __version__
 from snmnn.logs import FlightLog, LogError
+from snmnn.sim import simulate
 
-__all__ = ["FlightLog", "LogError", "TrainingError", "__version__", "geodesy"]
+__all__ = ["FlightLog", "LogError", "TrainingError", "__version__", "geodesy", "simulate"]

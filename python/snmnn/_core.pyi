@@ -37,3 +37,24 @@ def map_reproject(
     name: str = "xy",
     threads: int | None = None,
 ) -> NDArray[np.float64]: ...
+
+# Simulator (src/python/sim.rs)
+from typing import Any  # noqa: E402
+
+def simulate(
+    pattern: str,
+    duration_s: float,
+    seed: int,
+    *,
+    rate_hz: float = 50.0,
+    sim_hz: float = 500.0,
+    h0: float = 920.0,
+    vehicle: dict[str, Any] | None = None,
+    wind: dict[str, Any] | None = None,
+    noise: dict[str, float] | None = None,
+    pattern_opts: dict[str, float] | None = None,
+    calm: bool = False,
+    noiseless: bool = False,
+    mag_field: tuple[float, float, float] | None = None,
+) -> dict[str, Any]: ...
+def sim_defaults() -> dict[str, Any]: ...
