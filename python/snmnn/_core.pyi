@@ -39,7 +39,7 @@ def map_reproject(
 ) -> NDArray[np.float64]: ...
 
 # Simulator (src/python/sim.rs)
-from typing import Any  # noqa: E402
+from typing import Any
 
 def simulate(
     pattern: str,

@@ -191,7 +191,8 @@ def simulate(
             ``pause_s`` s (1.0; stop at each square corner), ``hold_s`` s (2.0;
             initial hover), ``area`` m (10.0; side of the random box),
             ``alt_min``/``alt_max`` m (1.0/5.0; random altitudes),
-            ``max_speed`` m/s (3.0; fastest random leg).
+            ``max_speed`` m/s (3.0; fastest random leg), ``max_acc`` m/s^2
+            (1.5; largest reference acceleration of a random leg).
 
     Returns:
         A :class:`~snmnn.FlightLog` with ``t``, ``rpm``, ``pos``, ``vel``,

@@ -24,7 +24,7 @@ const VEHICLE_KEYS: [&str; 10] = [
     "frame",
 ];
 const WIND_KEYS: [&str; 3] = ["mean", "gust_std", "gust_tau"];
-const PATTERN_KEYS: [&str; 11] = [
+const PATTERN_KEYS: [&str; 12] = [
     "altitude",
     "radius",
     "side",
@@ -36,6 +36,7 @@ const PATTERN_KEYS: [&str; 11] = [
     "alt_min",
     "alt_max",
     "max_speed",
+    "max_acc",
 ];
 
 fn number(section: &str, key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
@@ -173,6 +174,7 @@ fn parse_pattern(d: Option<&Bound<'_, PyDict>>) -> PyResult<PatternParams> {
             "alt_min" => &mut p.alt_min,
             "alt_max" => &mut p.alt_max,
             "max_speed" => &mut p.max_speed,
+            "max_acc" => &mut p.max_acc,
             _ => return Err(unknown("simulate()", key, &PATTERN_KEYS)),
         };
         *slot = number("", key, val)?;
@@ -226,6 +228,7 @@ fn pattern_dict<'py>(py: Python<'py>, p: &PatternParams) -> PyResult<Bound<'py, 
         p.alt_min,
         p.alt_max,
         p.max_speed,
+        p.max_acc,
     ];
     for (k, v) in PATTERN_KEYS.iter().zip(values) {
         d.set_item(*k, v)?;

@@ -16,8 +16,8 @@
 //! * `random`: manual-style flight: random waypoints in a `area` x `area` m
 //!   box around the origin at altitudes in [`alt_min`, `alt_max`], joined by
 //!   quintic segments that pass some waypoints without stopping, with random
-//!   cruise speeds up to `max_speed`, random pauses and smooth heading
-//!   changes.
+//!   cruise speeds up to `max_speed`, accelerations up to `max_acc`, random
+//!   pauses and smooth heading changes.
 //!
 //! Headings: 0 (facing east) for the shapes; random for `random`. After the
 //! last segment of a segmented pattern the vehicle holds the last waypoint.
@@ -111,6 +111,8 @@ pub struct PatternParams {
     pub alt_max: f64,
     /// Largest cruise speed of a random leg, m/s.
     pub max_speed: f64,
+    /// Largest reference acceleration of a random leg, m/s^2.
+    pub max_acc: f64,
 }
 
 impl Default for PatternParams {
@@ -127,6 +129,7 @@ impl Default for PatternParams {
             alt_min: 1.0,
             alt_max: 5.0,
             max_speed: 3.0,
+            max_acc: 1.5,
         }
     }
 }
@@ -140,6 +143,7 @@ impl PatternParams {
             ("speed", self.speed),
             ("area", self.area),
             ("max_speed", self.max_speed),
+            ("max_acc", self.max_acc),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -222,6 +226,18 @@ impl Segment {
             yaw0: yaw.0,
             yaw1: yaw.1,
         }
+    }
+
+    /// Peak speed and peak acceleration over the segment (sampled).
+    fn peaks(&self) -> (f64, f64) {
+        let mut v = 0.0f64;
+        let mut a = 0.0f64;
+        for k in 0..=32 {
+            let r = self.eval(self.t0 + self.dur * k as f64 / 32.0);
+            v = v.max(r.vel.norm());
+            a = a.max(r.acc.norm());
+        }
+        (v, a)
     }
 
     fn end(&self) -> f64 {
@@ -484,12 +500,22 @@ fn random_segments(p: &PatternParams, duration: f64, rng: &mut Rng) -> Vec<Segme
         let v = speeds.get(i).copied().unwrap_or(p.max_speed);
         let d = (b - a).norm().max(0.2);
         // A stop-to-stop leg peaks at the leg speed v.
-        let dur = (1.875 * d / v).max(1.0);
+        let mut dur = (1.875 * d / v).max(1.0);
         let yaw = (
             yaws.get(i).copied().unwrap_or(0.0),
             yaws.get(i + 1).copied().unwrap_or(0.0),
         );
-        segments.push(Segment::new(t, dur, a, va, b, vb, yaw));
+        // Stretch the leg until its acceleration and speed stay within limits.
+        let mut seg = Segment::new(t, dur, a, va, b, vb, yaw);
+        for _ in 0..40 {
+            let (vpk, apk) = seg.peaks();
+            if apk <= p.max_acc && vpk <= 1.1 * v {
+                break;
+            }
+            dur *= 1.15;
+            seg = Segment::new(t, dur, a, va, b, vb, yaw);
+        }
+        segments.push(seg);
         t += dur;
         let pause = pauses.get(i + 1).copied().unwrap_or(0.0);
         if pause > 0.0 {
@@ -579,8 +605,9 @@ mod tests {
                 );
                 assert!(r.pos.x.abs() < 0.5 * p.area + 1.0 && r.pos.y.abs() < 0.5 * p.area + 1.0);
                 vmax = vmax.max(r.vel.norm());
+                assert!(r.acc.norm() < 1.1 * p.max_acc, "acc {}", r.acc.norm());
             }
-            assert!(vmax > 0.5 && vmax < 1.6 * p.max_speed, "vmax {vmax}");
+            assert!(vmax > 0.5 && vmax < 1.15 * p.max_speed, "vmax {vmax}");
         }
     }
 
