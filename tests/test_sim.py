@@ -50,6 +50,8 @@ def test_flightlog_has_every_stream_on_one_clock(random_log: snmnn.FlightLog) ->
     assert log.origin == DEFAULT_ORIGIN
     assert log.omega_max == defaults()["vehicle"]["max_rpm"]
     np.testing.assert_allclose(np.linalg.norm(log.quat, axis=1), 1.0, atol=1e-12)
+    # Consecutive quaternions on the same hemisphere (no sign flips).
+    assert np.all(np.sum(log.quat[1:] * log.quat[:-1], axis=1) > 0.9)
     meta = log.meta
     assert meta["source"] == "simulate" and meta["pattern"] == "random" and meta["seed"] == 2
     assert meta["rates"]["sim"] >= 500 and meta["rates"]["log"] == 50

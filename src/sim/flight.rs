@@ -16,6 +16,12 @@ use crate::rng::Rng;
 /// -1.4 deg), world ENU, gauss.
 pub const DEFAULT_MAG_FIELD: [f64; 3] = [-0.00986, 0.40424, -0.09335];
 
+/// Longest flight, s (one day).
+pub const MAX_DURATION_S: f64 = 86_400.0;
+
+/// Most output samples of one flight.
+pub const MAX_SAMPLES: f64 = 2e7;
+
 /// Everything that defines a flight.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
@@ -100,6 +106,21 @@ impl SimConfig {
                 "duration_s",
                 format!(
                     "{} s at {} Hz gives fewer than 2 samples",
+                    self.duration, self.rate_hz
+                ),
+            ));
+        }
+        if self.duration > MAX_DURATION_S {
+            return Err(Error::invalid(
+                "duration_s",
+                format!("must be at most {MAX_DURATION_S} s, got {}", self.duration),
+            ));
+        }
+        if self.duration * self.rate_hz > MAX_SAMPLES {
+            return Err(Error::invalid(
+                "rate_hz",
+                format!(
+                    "{} s at {} Hz is more than {MAX_SAMPLES:.0e} samples",
                     self.duration, self.rate_hz
                 ),
             ));
@@ -200,6 +221,16 @@ impl SimLog {
     }
 }
 
+/// `q` or `-q`, whichever is closer to `prev`.
+fn same_hemisphere(q: [f64; 4], prev: [f64; 4]) -> [f64; 4] {
+    let dot: f64 = q.iter().zip(prev.iter()).map(|(a, b)| a * b).sum();
+    if dot < 0.0 {
+        q.map(|c| -c)
+    } else {
+        q
+    }
+}
+
 /// Seeds of the independent random streams of one flight.
 fn stream_seed(seed: u64, stream: u64) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ stream.wrapping_mul(0xD1B5_4A32_D192_ED03)
@@ -238,6 +269,8 @@ pub fn simulate(cfg: &SimConfig) -> Result<SimLog> {
     let mut state = State::at_rest(start, yaw, cfg.vehicle.hover_omega());
     let mut log = SimLog::with_capacity(n, sub as f64 * cfg.rate_hz, sensors.biases());
 
+    let mut prev_quat = [1.0, 0.0, 0.0, 0.0];
+    let mut prev_true_quat = prev_quat;
     for k in 0..n {
         let t = k as f64 * dt_out;
         if !state.is_finite() {
@@ -262,17 +295,19 @@ pub fn simulate(cfg: &SimConfig) -> Result<SimLog> {
         log.rpm.extend_from_slice(&m.rpm);
         log.pos.extend_from_slice(m.rtk.as_slice());
         log.vel.extend_from_slice(state.vel.as_slice());
-        log.quat.extend_from_slice(&m.quat);
+        // Quaternions keep the hemisphere of the previous sample (continuous
+        // in time; the first sample has w >= 0).
+        let mq = same_hemisphere(m.quat, prev_quat);
+        prev_quat = mq;
+        log.quat.extend_from_slice(&mq);
         log.acc.extend_from_slice(m.acc.as_slice());
         log.gyro.extend_from_slice(m.gyro.as_slice());
         log.baro_alt.push(m.baro);
         log.mag.extend_from_slice(m.mag.as_slice());
         log.gps_enu.extend_from_slice(m.gps.as_slice());
         log.true_pos.extend_from_slice(state.pos.as_slice());
-        let mut tq = [att.w, att.i, att.j, att.k];
-        if tq[0] < 0.0 {
-            tq = tq.map(|c| -c);
-        }
+        let tq = same_hemisphere([att.w, att.i, att.j, att.k], prev_true_quat);
+        prev_true_quat = tq;
         log.true_quat.extend_from_slice(&tq);
         log.true_rpm
             .extend(state.rotor.iter().map(|w| w / RPM_TO_RAD_S));
@@ -436,7 +471,38 @@ mod tests {
     }
 
     #[test]
+    fn quaternions_are_continuous_through_half_turns() {
+        let cfg = SimConfig {
+            duration: 300.0,
+            seed: 2,
+            ..SimConfig::new(Pattern::Random)
+        };
+        let log = simulate(&cfg).unwrap();
+        let mut min_w = 1.0f64;
+        for q in [&log.quat, &log.true_quat] {
+            let rows: Vec<&[f64]> = rows(q, 4).collect();
+            for pair in rows.windows(2) {
+                let dot: f64 = pair[0].iter().zip(pair[1]).map(|(a, b)| a * b).sum();
+                assert!(dot > 0.9, "{dot}");
+            }
+            min_w = rows.iter().fold(min_w, |m, r| m.min(r[0]));
+        }
+        // The flight did turn past 180 degrees of heading somewhere.
+        assert!(min_w < 0.0, "{min_w}");
+    }
+
+    fn error_of(cfg: &SimConfig) -> String {
+        simulate(cfg).map(|_| ()).unwrap_err().to_string()
+    }
+
+    #[test]
     fn bad_configuration_is_rejected_with_its_name() {
+        let mut cfg = SimConfig::new(Pattern::Hover);
+        cfg.duration = 1e6;
+        assert!(error_of(&cfg).contains("duration_s"));
+        cfg.duration = 80_000.0;
+        cfg.rate_hz = 1000.0;
+        assert!(error_of(&cfg).contains("rate_hz"));
         let mut cfg = SimConfig::new(Pattern::Hover);
         cfg.rate_hz = 0.0;
         assert!(simulate(&cfg).unwrap_err().to_string().contains("rate_hz"));
