@@ -3,6 +3,7 @@
 
 use std::f64::consts::FRAC_PI_2;
 
+use super::ecef::{outside_evolute, sphere_to_geodetic};
 use super::{ecef_to_geodetic, geodetic_to_ecef, Ellipsoid, LocalFrame, MapProjection};
 use super::{enu_to_ned, ned_to_enu};
 use crate::error::{Error, Result};
@@ -250,7 +251,51 @@ impl Conversion {
                 format!("({}, 3)", out.len()),
             ));
         }
-        par_map(input, out, threads, |p| self.point(p));
+        let unit_per_rad = self.unit.from_rad(1.0);
+        let (a, e2) = (self.ell.a, self.ell.e2());
+        match (self.transform, self.frame) {
+            (Transform::EcefToGeodetic, _) if e2 == 0.0 => par_map(
+                input,
+                out,
+                threads,
+                &Sphere {
+                    to_ecef: FromEcef,
+                    a,
+                    unit_per_rad,
+                },
+            ),
+            (Transform::EcefToGeodetic, _) => par_map(
+                input,
+                out,
+                threads,
+                &ToGeodetic {
+                    to_ecef: FromEcef,
+                    ell: self.ell,
+                    unit_per_rad,
+                },
+            ),
+            (Transform::EnuToGeodetic, Some(frame)) => par_map(
+                input,
+                out,
+                threads,
+                &ToGeodetic {
+                    to_ecef: FromEnu(frame),
+                    ell: self.ell,
+                    unit_per_rad,
+                },
+            ),
+            (Transform::NedToGeodetic, Some(frame)) => par_map(
+                input,
+                out,
+                threads,
+                &ToGeodetic {
+                    to_ecef: FromNed(frame),
+                    ell: self.ell,
+                    unit_per_rad,
+                },
+            ),
+            _ => par_map(input, out, threads, &Pointwise(|p| self.point(p))),
+        }
         Ok(())
     }
 
@@ -289,9 +334,8 @@ pub fn map_project(
         check_latitude_row(name, row, p[0], unit)?;
     }
     let mut out = vec![[0.0; 2]; latlon.len()];
-    par_map(latlon, &mut out, threads, |p| {
-        proj.project(unit.to_rad(p[0]), unit.to_rad(p[1]))
-    });
+    let project = |p: [f64; 2]| proj.project(unit.to_rad(p[0]), unit.to_rad(p[1]));
+    par_map(latlon, &mut out, threads, &Pointwise(project));
     Ok(out)
 }
 
@@ -313,10 +357,11 @@ pub fn map_reproject(
         });
     }
     let mut out = vec![[0.0; 2]; xy.len()];
-    par_map(xy, &mut out, threads, |p| {
+    let reproject = |p: [f64; 2]| {
         let [lat, lon] = proj.reproject(p[0], p[1]);
         [unit.from_rad(lat), unit.from_rad(lon)]
-    });
+    };
+    par_map(xy, &mut out, threads, &Pointwise(reproject));
     Ok(out)
 }
 
@@ -370,16 +415,171 @@ fn check_latitude_row(name: &str, row: usize, lat: f64, unit: AngleUnit) -> Resu
     }
 }
 
-/// `out[i] = f(input[i])`, split over scoped threads for large inputs.
-/// The caller guarantees equal lengths.
-fn par_map<const N: usize, const M: usize, F>(
+/// A per-point conversion for [`par_map`]: `fast` returns the value and
+/// whether it is valid; where it is not, `slow` gives it. `fast` is inlined
+/// into a loop that takes four points at a time, so it should be branch-free.
+trait Kernel<const N: usize, const M: usize>: Sync {
+    fn fast(&self, p: [f64; N]) -> ([f64; M], bool);
+    fn slow(&self, p: [f64; N]) -> [f64; M];
+}
+
+/// A closure as a [`Kernel`] with no slow path.
+struct Pointwise<F>(F);
+
+impl<const N: usize, const M: usize, F> Kernel<N, M> for Pointwise<F>
+where
+    F: Fn([f64; N]) -> [f64; M] + Sync,
+{
+    #[inline(always)]
+    fn fast(&self, p: [f64; N]) -> ([f64; M], bool) {
+        ((self.0)(p), true)
+    }
+
+    fn slow(&self, p: [f64; N]) -> [f64; M] {
+        (self.0)(p)
+    }
+}
+
+/// The first step of the conversions that end in ECEF -> geodetic.
+trait ToEcef: Sync {
+    fn to_ecef(&self, p: [f64; 3]) -> [f64; 3];
+}
+
+struct FromEcef;
+struct FromEnu(LocalFrame);
+struct FromNed(LocalFrame);
+
+impl ToEcef for FromEcef {
+    #[inline(always)]
+    fn to_ecef(&self, p: [f64; 3]) -> [f64; 3] {
+        p
+    }
+}
+
+impl ToEcef for FromEnu {
+    #[inline(always)]
+    fn to_ecef(&self, p: [f64; 3]) -> [f64; 3] {
+        self.0.enu_to_ecef(p)
+    }
+}
+
+impl ToEcef for FromNed {
+    #[inline(always)]
+    fn to_ecef(&self, p: [f64; 3]) -> [f64; 3] {
+        self.0.enu_to_ecef(ned_to_enu(p))
+    }
+}
+
+/// `to_ecef`, then ECEF -> geodetic on an ellipsoid: the branch-free common
+/// case, with the rare points near the centre redone by the general function.
+struct ToGeodetic<P> {
+    to_ecef: P,
+    ell: Ellipsoid,
+    unit_per_rad: f64,
+}
+
+impl<P: ToEcef> Kernel<3, 3> for ToGeodetic<P> {
+    #[inline(always)]
+    fn fast(&self, p: [f64; 3]) -> ([f64; 3], bool) {
+        let [x, y, z] = self.to_ecef.to_ecef(p);
+        let (g, ok) = outside_evolute(x, y, z, self.ell.a, self.ell.e2());
+        ([g[0] * self.unit_per_rad, g[1] * self.unit_per_rad, g[2]], ok)
+    }
+
+    fn slow(&self, p: [f64; 3]) -> [f64; 3] {
+        let [x, y, z] = self.to_ecef.to_ecef(p);
+        let g = ecef_to_geodetic(x, y, z, &self.ell);
+        [g[0] * self.unit_per_rad, g[1] * self.unit_per_rad, g[2]]
+    }
+}
+
+/// `to_ecef`, then ECEF -> geodetic on a sphere.
+struct Sphere<P> {
+    to_ecef: P,
+    a: f64,
+    unit_per_rad: f64,
+}
+
+impl<P: ToEcef> Kernel<3, 3> for Sphere<P> {
+    #[inline(always)]
+    fn fast(&self, p: [f64; 3]) -> ([f64; 3], bool) {
+        (self.slow(p), true)
+    }
+
+    #[inline(always)]
+    fn slow(&self, p: [f64; 3]) -> [f64; 3] {
+        let [x, y, z] = self.to_ecef.to_ecef(p);
+        let g = sphere_to_geodetic(x, y, z, self.a);
+        [g[0] * self.unit_per_rad, g[1] * self.unit_per_rad, g[2]]
+    }
+}
+
+/// [`map4`], compiled for AVX2 and FMA when the CPU has them (the products of
+/// the double-double arithmetic become single instructions and the four
+/// points can share vector registers).
+fn serial_map<const N: usize, const M: usize, K: Kernel<N, M>>(
+    input: &[[f64; N]],
+    out: &mut [[f64; M]],
+    kernel: &K,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+        unsafe { map4_avx2_fma(input, out, kernel) };
+        return;
+    }
+    map4(input, out, kernel);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn map4_avx2_fma<const N: usize, const M: usize, K: Kernel<N, M>>(
+    input: &[[f64; N]],
+    out: &mut [[f64; M]],
+    kernel: &K,
+) {
+    map4(input, out, kernel);
+}
+
+/// `out[i] = kernel(input[i])`, four points at a time so that their
+/// independent chains of divisions and square roots overlap.
+#[inline(always)]
+fn map4<const N: usize, const M: usize, K: Kernel<N, M>>(
+    input: &[[f64; N]],
+    out: &mut [[f64; M]],
+    kernel: &K,
+) {
+    let (in4, in_rest) = input.as_chunks::<4>();
+    let (out4, out_rest) = out.as_chunks_mut::<4>();
+    for (o, p) in out4.iter_mut().zip(in4) {
+        let (r0, k0) = kernel.fast(p[0]);
+        let (r1, k1) = kernel.fast(p[1]);
+        let (r2, k2) = kernel.fast(p[2]);
+        let (r3, k3) = kernel.fast(p[3]);
+        *o = [r0, r1, r2, r3];
+        if !(k0 && k1 && k2 && k3) {
+            for ((oi, pi), ki) in o.iter_mut().zip(p).zip([k0, k1, k2, k3]) {
+                if !ki {
+                    *oi = kernel.slow(*pi);
+                }
+            }
+        }
+    }
+    for (o, p) in out_rest.iter_mut().zip(in_rest) {
+        let (r, k) = kernel.fast(*p);
+        *o = if k { r } else { kernel.slow(*p) };
+    }
+}
+
+/// `out[i] = kernel(input[i])` (by [`serial_map`]), split so that their
+/// independent chains of divisions and square roots overlap, and split over
+/// scoped threads for large inputs. The caller guarantees equal lengths.
+fn par_map<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     threads: Option<usize>,
-    f: F,
-) where
-    F: Fn([f64; N]) -> [f64; M] + Sync,
-{
+    kernel: &K,
+) {
     let threads = threads
         .unwrap_or_else(|| {
             std::thread::available_parallelism()
@@ -388,26 +588,19 @@ fn par_map<const N: usize, const M: usize, F>(
                 .min(8)
         })
         .max(1);
+    let serial = |inp: &[[f64; N]], outp: &mut [[f64; M]]| serial_map(inp, outp, kernel);
     if threads == 1 || input.len() < PARALLEL_MIN_POINTS {
-        for (o, p) in out.iter_mut().zip(input) {
-            *o = f(*p);
-        }
+        serial(input, out);
         return;
     }
     let chunk = input.len().div_ceil(threads);
-    let serial = |inp: &[[f64; N]], outp: &mut [[f64; M]]| {
-        for (o, p) in outp.iter_mut().zip(inp) {
-            *o = f(*p);
-        }
-    };
     // `spawn_scoped` reports a failed thread creation instead of panicking;
     // the chunks it could not hand out run afterwards on this thread.
     let mut failed = Vec::new();
     std::thread::scope(|scope| {
         for (i, (inp, outp)) in input.chunks(chunk).zip(out.chunks_mut(chunk)).enumerate() {
             let serial = &serial;
-            let spawned = std::thread::Builder::new()
-                .spawn_scoped(scope, move || serial(inp, outp));
+            let spawned = std::thread::Builder::new().spawn_scoped(scope, move || serial(inp, outp));
             if spawned.is_err() {
                 failed.push(i);
             }

@@ -2,16 +2,24 @@
 
 use std::f64::consts::FRAC_PI_6;
 
+use super::kernels::{atan2, atan_unit, div_f_dd, inv_cbrt_pos, two_prod, unit_sin_cos, CBRT_MAX, CBRT_MIN};
 use super::Ellipsoid;
 
 /// Geodetic `(lat, lon, h)` (radians, radians, metres) to ECEF `[x, y, z]` (metres).
+///
+/// `N + h` and the products are formed in double-double arithmetic, so each
+/// coordinate is within about one rounding of the exact value for the given
+/// sines and cosines (a plain evaluation loses up to ~2e-9 m).
 pub fn geodetic_to_ecef(lat: f64, lon: f64, h: f64, ell: &Ellipsoid) -> [f64; 3] {
-    let (sin_lat, cos_lat) = lat.sin_cos();
-    let (sin_lon, cos_lon) = lon.sin_cos();
+    let (sin_lat, cos_lat) = unit_sin_cos(lat);
+    let (sin_lon, cos_lon) = unit_sin_cos(lon);
     let e2 = ell.e2();
-    let n = ell.a / (1.0 - e2 * sin_lat * sin_lat).sqrt();
-    let r = (n + h) * cos_lat;
-    [r * cos_lon, r * sin_lon, (n * (1.0 - e2) + h) * sin_lat]
+    // N = a / sqrt(1 - e^2 sin^2 lat)
+    let w = sin_lat.mul(sin_lat).mul_f(e2).neg().add_f(1.0);
+    let n = div_f_dd(ell.a, w.sqrt());
+    let r = n.add_f(h).mul(cos_lat);
+    let z = n.add(n.mul_f(e2).neg()).add_f(h).mul(sin_lat);
+    [r.mul(cos_lon).value(), r.mul(sin_lon).value(), z.value()]
 }
 
 /// ECEF `(x, y, z)` (metres) to geodetic `[lat, lon, h]` (radians, radians, metres).
@@ -25,24 +33,91 @@ pub fn geodetic_to_ecef(lat: f64, lon: f64, h: f64, ell: &Ellipsoid) -> [f64; 3]
 /// rho <= e^2 a` where the nearest ellipsoid point is not unique (the northern
 /// one is returned). Longitude is `atan2(y, x)`, which is the paper's
 /// `2 atan(Y / (X + sqrt(X^2 + Y^2)))` without its cancellation at `X < 0, Y ~ 0`.
-/// Height is computed from the latitude as `rho cos(lat) + z sin(lat) - a sqrt(1
-/// - e^2 sin^2 lat)`, which is stationary in the latitude (a latitude error
-/// `dlat` changes it only by `O(a dlat^2)`) and so keeps the round trip within
-/// a few 1e-10 m where Vermeille's own `(k + e^2 - 1) / k sqrt(D^2 + Z^2)`
-/// loses a few 1e-9 m to cancellation in `k + e^2 - 1`.
+///
+/// Height: with `cos(lat) = D / L`, `sin(lat) = Z / L`, `L = sqrt(D^2 + Z^2)`,
+/// `h = rho cos(lat) + z sin(lat) - a sqrt(1 - e^2 sin^2 lat)
+///    = (rho D + Z^2 - a sqrt(D^2 + (1 - e^2) Z^2)) / L`,
+/// evaluated in double-double arithmetic. The expression is stationary in the
+/// latitude (an error `dlat` changes it by `O(a dlat^2)`), so `h` is as exact
+/// as the input allows; Vermeille's own `(k + e^2 - 1) / k sqrt(D^2 + Z^2)`
+/// loses a few 1e-9 m to the cancellation in `k + e^2 - 1`.
 ///
 /// Never returns NaN for finite input: the poles (`rho = 0`), the equator
 /// (`z = 0`) and the centre are all handled (the centre gives `lat = 90 deg,
 /// h = -b`).
 pub fn ecef_to_geodetic(x: f64, y: f64, z: f64, ell: &Ellipsoid) -> [f64; 3] {
-    let lon = y.atan2(x);
-    let rho = x.hypot(y);
     let e2 = ell.e2();
     if e2 == 0.0 {
-        // A sphere: geodetic and geocentric latitude coincide.
-        return [z.atan2(rho), lon, rho.hypot(z) - ell.a];
+        return sphere_to_geodetic(x, y, z, ell.a);
     }
-    let a = ell.a;
+    match outside_evolute(x, y, z, ell.a, e2) {
+        (lla, true) => lla,
+        _ => near_centre(x, y, z, ell.a, e2),
+    }
+}
+
+/// ECEF to geodetic on a sphere of radius `a`, where geodetic and geocentric
+/// latitude coincide.
+#[inline(always)]
+pub(crate) fn sphere_to_geodetic(x: f64, y: f64, z: f64, a: f64) -> [f64; 3] {
+    let rho2 = two_prod(x, x).add(two_prod(y, y));
+    let r = rho2.add(two_prod(z, z)).sqrt();
+    [atan2(z, rho2.sqrt().value()), atan2(y, x), r.add_f(-a).value()]
+}
+
+/// The common case of [`ecef_to_geodetic`], branch-free so that several points
+/// can be interleaved or vectorised: outside the evolute of the meridian
+/// ellipse, by Vermeille's closed form with Cardano's root. The flag is false
+/// when the point is not in that case (inside the evolute, on the singular
+/// disc, or so far out that the cube root leaves its range); the values are
+/// then meaningless and [`near_centre`] must be used.
+#[inline(always)]
+pub(crate) fn outside_evolute(x: f64, y: f64, z: f64, a: f64, e2: f64) -> ([f64; 3], bool) {
+    let e4 = e2 * e2;
+    let inv_a = 1.0 / a;
+    let (xa, ya, za) = (x * inv_a, y * inv_a, z * inv_a);
+    let p = xa * xa + ya * ya;
+    let q = (1.0 - e2) * za * za;
+    let r = (p + q - e4) * (1.0 / 6.0);
+    let s = e4 * p * q;
+    let evolute = 8.0 * r * r * r + s;
+    let c = evolute.sqrt() + s.sqrt();
+    let ok = evolute > 0.0 && c > CBRT_MIN && c < CBRT_MAX;
+    // l = cbrt(c), and 1 / l without a division.
+    let inv_l = inv_cbrt_pos(c);
+    let l = c * inv_l * inv_l;
+    let m = l + r * inv_l;
+    let u = 1.5 * r * r * inv_l * inv_l + 0.5 * m * m;
+    (finish(x, y, z, a, e2, u, q), ok)
+}
+
+/// From Vermeille's `u` (and `q`) to `[lat, lon, h]`: shared by both cases.
+#[inline(always)]
+fn finish(x: f64, y: f64, z: f64, a: f64, e2: f64, u: f64, q: f64) -> [f64; 3] {
+    let e4 = e2 * e2;
+    let v = (u * u + e4 * q).sqrt();
+    let w = e2 * (u + v - q) / (2.0 * v);
+    let k = (u + v) / ((w * w + u + v).sqrt() + w);
+    let rho_dd = two_prod(x, x).add(two_prod(y, y)).sqrt();
+    let d = k * rho_dd.value() / (k + e2);
+    let l = (d * d + z * z).sqrt();
+    // The paper's lat = 2 atan(Z / (D + sqrt(D^2 + Z^2))); |Z / (D + L)| <= 1.
+    let lat = 2.0 * atan_unit(z / (d + l));
+    // h = (rho D + Z^2 - a sqrt(D^2 + (1 - e^2) Z^2)) / L, see ecef_to_geodetic.
+    let z2 = two_prod(z, z);
+    let m = two_prod(d, d)
+        .add(z2)
+        .add(z2.mul_f(e2).neg())
+        .sqrt()
+        .mul_f(a);
+    let num = rho_dd.mul_f(d).add(z2).add(m.neg());
+    [lat, atan2(y, x), num.value() / l]
+}
+
+/// The cases [`outside_evolute`] leaves: inside the evolute (within about
+/// 43 km of the centre for WGS-84), the singular disc, extreme magnitudes.
+#[cold]
+fn near_centre(x: f64, y: f64, z: f64, a: f64, e2: f64) -> [f64; 3] {
     let e4 = e2 * e2;
     let (xa, ya, za) = (x / a, y / a, z / a);
     let p = xa * xa + ya * ya;
@@ -50,32 +125,27 @@ pub fn ecef_to_geodetic(x: f64, y: f64, z: f64, ell: &Ellipsoid) -> [f64; 3] {
     let r = (p + q - e4) / 6.0;
     let s = e4 * p * q;
     let evolute = 8.0 * r * r * r + s;
-    let lat = if evolute > 0.0 || q != 0.0 {
-        let u = if evolute > 0.0 {
-            // Outside the evolute: one real root, by Cardano.
-            let l = (evolute.sqrt() + s.sqrt()).cbrt();
-            let m = l + r / l;
-            1.5 * r * r / (l * l) + 0.5 * m * m
-        } else {
-            // On or inside the evolute (r < 0): the trigonometric root.
-            let t = (2.0 / 3.0) * s.sqrt().atan2((-evolute).sqrt() + (-8.0 * r * r * r).sqrt());
-            -4.0 * r * t.sin() * (FRAC_PI_6 + t).cos()
-        };
-        let v = (u * u + e4 * q).sqrt();
-        let w = e2 * (u + v - q) / (2.0 * v);
-        let k = (u + v) / ((w * w + u + v).sqrt() + w);
-        let d = k * rho / (k + e2);
-        2.0 * z.atan2(d + d.hypot(z))
+    if evolute > 0.0 {
+        // Outside the evolute after all, with the cube root out of the fast range.
+        let l = (evolute.sqrt() + s.sqrt()).cbrt();
+        let m = l + r / l;
+        finish(x, y, z, a, e2, 1.5 * r * r / (l * l) + 0.5 * m * m, q)
+    } else if q != 0.0 {
+        // On or inside the evolute (r < 0): the trigonometric root.
+        let t = (2.0 / 3.0) * s.sqrt().atan2((-evolute).sqrt() + (-8.0 * r * r * r).sqrt());
+        finish(x, y, z, a, e2, -4.0 * r * t.sin() * (FRAC_PI_6 + t).cos(), q)
     } else {
-        // The singular disc z = 0, p <= e^4: two mirror-image solutions.
-        2.0 * (e4 - p)
-            .max(0.0)
-            .sqrt()
-            .atan2((e2 * (e2 - p)).max(0.0).sqrt() + ((1.0 - e2) * p).sqrt())
-    };
-    let (sin_lat, cos_lat) = lat.sin_cos();
-    let h = rho * cos_lat + z * sin_lat - a * (1.0 - e2 * sin_lat * sin_lat).sqrt();
-    [lat, lon, h]
+        // The singular disc z = 0, p <= e^4: two mirror-image solutions, the
+        // northern one is returned.
+        let lat = 2.0
+            * (e4 - p)
+                .max(0.0)
+                .sqrt()
+                .atan2((e2 * (e2 - p)).max(0.0).sqrt() + ((1.0 - e2) * p).sqrt());
+        let (sin_lat, cos_lat) = lat.sin_cos();
+        let h = x.hypot(y) * cos_lat - a * (1.0 - e2 * sin_lat * sin_lat).sqrt();
+        [lat, atan2(y, x), h]
+    }
 }
 
 /// Vermeille's own height formula, kept for the accuracy comparison in the tests.

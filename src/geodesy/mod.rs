@@ -15,6 +15,7 @@
 
 pub mod batch;
 mod ecef;
+mod kernels;
 mod local;
 mod px4;
 
