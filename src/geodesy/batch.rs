@@ -26,14 +26,14 @@ pub enum AngleUnit {
 }
 
 impl AngleUnit {
-    fn to_rad(self, value: f64) -> f64 {
+    fn unit_to_rad(self, value: f64) -> f64 {
         match self {
             AngleUnit::Radians => value,
             AngleUnit::Degrees => value.to_radians(),
         }
     }
 
-    fn from_rad(self, value: f64) -> f64 {
+    fn rad_to_unit(self, value: f64) -> f64 {
         match self {
             AngleUnit::Radians => value,
             AngleUnit::Degrees => value.to_degrees(),
@@ -159,8 +159,8 @@ impl Conversion {
                 check_scalar("h0", h0)?;
                 check_latitude("lat0", lat0, unit)?;
                 Some(LocalFrame::new(
-                    unit.to_rad(lat0),
-                    unit.to_rad(lon0),
+                    unit.unit_to_rad(lat0),
+                    unit.unit_to_rad(lon0),
                     h0,
                     ell,
                 ))
@@ -172,10 +172,7 @@ impl Conversion {
                 ))
             }
             (false, Some(_)) => {
-                return Err(Error::invalid(
-                    "origin",
-                    "this conversion takes no origin",
-                ))
+                return Err(Error::invalid("origin", "this conversion takes no origin"))
             }
             (false, None) => None,
         };
@@ -191,8 +188,8 @@ impl Conversion {
     pub fn point(&self, p: [f64; 3]) -> [f64; 3] {
         let unit = self.unit;
         let ell = &self.ell;
-        let geodetic_in = |p: [f64; 3]| [unit.to_rad(p[0]), unit.to_rad(p[1]), p[2]];
-        let geodetic_out = |g: [f64; 3]| [unit.from_rad(g[0]), unit.from_rad(g[1]), g[2]];
+        let geodetic_in = |p: [f64; 3]| [unit.unit_to_rad(p[0]), unit.unit_to_rad(p[1]), p[2]];
+        let geodetic_out = |g: [f64; 3]| [unit.rad_to_unit(g[0]), unit.rad_to_unit(g[1]), g[2]];
         match (self.transform, &self.frame) {
             (Transform::GeodeticToEcef, _) => {
                 let [lat, lon, h] = geodetic_in(p);
@@ -251,7 +248,7 @@ impl Conversion {
                 format!("({}, 3)", out.len()),
             ));
         }
-        let unit_per_rad = self.unit.from_rad(1.0);
+        let unit_per_rad = self.unit.rad_to_unit(1.0);
         let (a, e2) = (self.ell.a, self.ell.e2());
         match (self.transform, self.frame) {
             (Transform::EcefToGeodetic, _) if e2 == 0.0 => par_map(
@@ -334,7 +331,7 @@ pub fn map_project(
         check_latitude_row(name, row, p[0], unit)?;
     }
     let mut out = vec![[0.0; 2]; latlon.len()];
-    let project = |p: [f64; 2]| proj.project(unit.to_rad(p[0]), unit.to_rad(p[1]));
+    let project = |p: [f64; 2]| proj.project(unit.unit_to_rad(p[0]), unit.unit_to_rad(p[1]));
     par_map(latlon, &mut out, threads, &Pointwise(project));
     Ok(out)
 }
@@ -359,7 +356,7 @@ pub fn map_reproject(
     let mut out = vec![[0.0; 2]; xy.len()];
     let reproject = |p: [f64; 2]| {
         let [lat, lon] = proj.reproject(p[0], p[1]);
-        [unit.from_rad(lat), unit.from_rad(lon)]
+        [unit.rad_to_unit(lat), unit.rad_to_unit(lon)]
     };
     par_map(xy, &mut out, threads, &Pointwise(reproject));
     Ok(out)
@@ -369,17 +366,14 @@ fn projection(lat0: f64, lon0: f64, unit: AngleUnit) -> Result<MapProjection> {
     check_scalar("lat0", lat0)?;
     check_scalar("lon0", lon0)?;
     check_latitude("lat0", lat0, unit)?;
-    Ok(MapProjection::new(unit.to_rad(lat0), unit.to_rad(lon0)))
+    Ok(MapProjection::new(unit.unit_to_rad(lat0), unit.unit_to_rad(lon0)))
 }
 
 fn check_scalar(name: &str, value: f64) -> Result<()> {
     if value.is_finite() {
         Ok(())
     } else {
-        Err(Error::invalid(
-            name,
-            format!("must be finite, got {value}"),
-        ))
+        Err(Error::invalid(name, format!("must be finite, got {value}")))
     }
 }
 
@@ -483,7 +477,10 @@ impl<P: ToEcef> Kernel<3, 3> for ToGeodetic<P> {
     fn fast(&self, p: [f64; 3]) -> ([f64; 3], bool) {
         let [x, y, z] = self.to_ecef.to_ecef(p);
         let (g, ok) = outside_evolute(x, y, z, self.ell.a, self.ell.e2());
-        ([g[0] * self.unit_per_rad, g[1] * self.unit_per_rad, g[2]], ok)
+        (
+            [g[0] * self.unit_per_rad, g[1] * self.unit_per_rad, g[2]],
+            ok,
+        )
     }
 
     fn slow(&self, p: [f64; 3]) -> [f64; 3] {
@@ -600,7 +597,8 @@ fn par_map<const N: usize, const M: usize, K: Kernel<N, M>>(
     std::thread::scope(|scope| {
         for (i, (inp, outp)) in input.chunks(chunk).zip(out.chunks_mut(chunk)).enumerate() {
             let serial = &serial;
-            let spawned = std::thread::Builder::new().spawn_scoped(scope, move || serial(inp, outp));
+            let spawned =
+                std::thread::Builder::new().spawn_scoped(scope, move || serial(inp, outp));
             if spawned.is_err() {
                 failed.push(i);
             }

@@ -2,7 +2,9 @@
 
 use std::f64::consts::FRAC_PI_6;
 
-use super::kernels::{atan2, atan_unit, div_f_dd, inv_cbrt_pos, two_prod, unit_sin_cos, CBRT_MAX, CBRT_MIN};
+use super::kernels::{
+    atan2, atan_unit, div_f_dd, inv_cbrt_pos, two_prod, unit_sin_cos, CBRT_MAX, CBRT_MIN,
+};
 use super::Ellipsoid;
 
 /// Geodetic `(lat, lon, h)` (radians, radians, metres) to ECEF `[x, y, z]` (metres).
@@ -62,7 +64,11 @@ pub fn ecef_to_geodetic(x: f64, y: f64, z: f64, ell: &Ellipsoid) -> [f64; 3] {
 pub(crate) fn sphere_to_geodetic(x: f64, y: f64, z: f64, a: f64) -> [f64; 3] {
     let rho2 = two_prod(x, x).add(two_prod(y, y));
     let r = rho2.add(two_prod(z, z)).sqrt();
-    [atan2(z, rho2.sqrt().value()), atan2(y, x), r.add_f(-a).value()]
+    [
+        atan2(z, rho2.sqrt().value()),
+        atan2(y, x),
+        r.add_f(-a).value(),
+    ]
 }
 
 /// The common case of [`ecef_to_geodetic`], branch-free so that several points
@@ -132,8 +138,18 @@ fn near_centre(x: f64, y: f64, z: f64, a: f64, e2: f64) -> [f64; 3] {
         finish(x, y, z, a, e2, 1.5 * r * r / (l * l) + 0.5 * m * m, q)
     } else if q != 0.0 {
         // On or inside the evolute (r < 0): the trigonometric root.
-        let t = (2.0 / 3.0) * s.sqrt().atan2((-evolute).sqrt() + (-8.0 * r * r * r).sqrt());
-        finish(x, y, z, a, e2, -4.0 * r * t.sin() * (FRAC_PI_6 + t).cos(), q)
+        let t = (2.0 / 3.0)
+            * s.sqrt()
+                .atan2((-evolute).sqrt() + (-8.0 * r * r * r).sqrt());
+        finish(
+            x,
+            y,
+            z,
+            a,
+            e2,
+            -4.0 * r * t.sin() * (FRAC_PI_6 + t).cos(),
+            q,
+        )
     } else {
         // The singular disc z = 0, p <= e^4: two mirror-image solutions, the
         // northern one is returned.

@@ -212,7 +212,14 @@ mod tests {
             let e = ulps(atan2(y, x), y.atan2(x));
             assert!(e <= 2.0, "atan2({y}, {x}): {e} ulps");
         }
-        for (y, x) in [(0.0, 1.0), (1.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (1.0, 1.0), (-3.0, -3.0)] {
+        for (y, x) in [
+            (0.0, 1.0),
+            (1.0, 0.0),
+            (0.0, -1.0),
+            (-1.0, 0.0),
+            (1.0, 1.0),
+            (-3.0, -3.0),
+        ] {
             assert!((atan2(y, x) - f64::atan2(y, x)).abs() <= 4.0 * f64::EPSILON);
         }
         assert_eq!(atan2(0.0, 0.0), 0.0);
@@ -234,7 +241,10 @@ mod tests {
         assert_eq!(p.hi, 1.0);
         assert_eq!(p.lo, -f64::EPSILON * f64::EPSILON);
         let s = Dd { hi: 2.0, lo: 0.0 }.sqrt();
-        let back = two_prod(s.hi, s.hi).add(Dd { hi: 2.0 * s.hi * s.lo, lo: 0.0 });
+        let back = two_prod(s.hi, s.hi).add(Dd {
+            hi: 2.0 * s.hi * s.lo,
+            lo: 0.0,
+        });
         assert!((back.value() - 2.0).abs() < 1e-30 + f64::EPSILON * 1e-15);
     }
 }

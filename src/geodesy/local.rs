@@ -92,24 +92,12 @@ pub fn enu_to_ecef(enu: [f64; 3], lat0: f64, lon0: f64, h0: f64, ell: &Ellipsoid
 }
 
 /// ENU (metres) about `(lat0, lon0, h0)` to geodetic `[lat, lon, h]` (radians, metres).
-pub fn enu_to_geodetic(
-    enu: [f64; 3],
-    lat0: f64,
-    lon0: f64,
-    h0: f64,
-    ell: &Ellipsoid,
-) -> [f64; 3] {
+pub fn enu_to_geodetic(enu: [f64; 3], lat0: f64, lon0: f64, h0: f64, ell: &Ellipsoid) -> [f64; 3] {
     LocalFrame::new(lat0, lon0, h0, ell).enu_to_geodetic(enu)
 }
 
 /// Geodetic `[lat, lon, h]` (radians, metres) to ENU (metres) about `(lat0, lon0, h0)`.
-pub fn geodetic_to_enu(
-    lla: [f64; 3],
-    lat0: f64,
-    lon0: f64,
-    h0: f64,
-    ell: &Ellipsoid,
-) -> [f64; 3] {
+pub fn geodetic_to_enu(lla: [f64; 3], lat0: f64, lon0: f64, h0: f64, ell: &Ellipsoid) -> [f64; 3] {
     LocalFrame::new(lat0, lon0, h0, ell).geodetic_to_enu(lla)
 }
 
@@ -124,23 +112,11 @@ pub fn ned_to_ecef(ned: [f64; 3], lat0: f64, lon0: f64, h0: f64, ell: &Ellipsoid
 }
 
 /// NED (metres) about `(lat0, lon0, h0)` to geodetic `[lat, lon, h]` (radians, metres).
-pub fn ned_to_geodetic(
-    ned: [f64; 3],
-    lat0: f64,
-    lon0: f64,
-    h0: f64,
-    ell: &Ellipsoid,
-) -> [f64; 3] {
+pub fn ned_to_geodetic(ned: [f64; 3], lat0: f64, lon0: f64, h0: f64, ell: &Ellipsoid) -> [f64; 3] {
     enu_to_geodetic(ned_to_enu(ned), lat0, lon0, h0, ell)
 }
 
 /// Geodetic `[lat, lon, h]` (radians, metres) to NED (metres) about `(lat0, lon0, h0)`.
-pub fn geodetic_to_ned(
-    lla: [f64; 3],
-    lat0: f64,
-    lon0: f64,
-    h0: f64,
-    ell: &Ellipsoid,
-) -> [f64; 3] {
+pub fn geodetic_to_ned(lla: [f64; 3], lat0: f64, lon0: f64, h0: f64, ell: &Ellipsoid) -> [f64; 3] {
     enu_to_ned(geodetic_to_enu(lla, lat0, lon0, h0, ell))
 }

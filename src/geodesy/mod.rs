@@ -97,3 +97,6 @@ impl Default for Ellipsoid {
         Ellipsoid::WGS84
     }
 }
+
+#[cfg(test)]
+mod tests;

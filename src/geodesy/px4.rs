@@ -3,6 +3,10 @@
 
 use std::f64::consts::PI;
 
+/// Central angle (rad) beyond which `project` normalises the direction instead
+/// of scaling by `c / sin(c)` (within 1e-6 rad = 6 m of the antipode).
+const ANTIPODE_GUARD: f64 = PI - 1e-6;
+
 /// The sphere radius PX4 projects on (`CONSTANTS_RADIUS_OF_EARTH`), metres.
 pub const PX4_EARTH_RADIUS: f64 = 6_371_000.0;
 
@@ -15,9 +19,10 @@ pub const PX4_EARTH_RADIUS: f64 = 6_371_000.0;
 /// guards PX4 lacks: the `asin` argument of `reproject` is clamped to [-1, 1]
 /// so rounding cannot give NaN, and the longitude is wrapped to (-pi, pi].
 /// The edge cases are PX4's: at the reference point the scale `c / sin(c)` is
-/// 1; at the antipode (`c = pi`) the direction is undefined and the result is
-/// whatever finite point the formula gives (distance `pi R`); a reference at
-/// a pole works because no division by `cos(lat0)` happens.
+/// 1; a reference at a pole works because nothing divides by `cos(lat0)`.
+/// Within 6 m of the antipode PX4's `c / sin(c)` multiplies rounding noise
+/// (the direction is undefined there); this normalises the direction so the
+/// distance stays `c R`, and takes due south at the exact antipode.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MapProjection {
     lat0: f64,
@@ -49,11 +54,25 @@ impl MapProjection {
         let (sin_dlon, cos_dlon) = (lon - self.lon0).sin_cos();
         let arg = (self.sin_lat0 * sin_lat + self.cos_lat0 * cos_lat * cos_dlon).clamp(-1.0, 1.0);
         let c = arg.acos();
-        let k = if c.abs() > 0.0 { c / c.sin() } else { 1.0 };
-        [
-            k * (self.cos_lat0 * sin_lat - self.sin_lat0 * cos_lat * cos_dlon) * PX4_EARTH_RADIUS,
-            k * cos_lat * sin_dlon * PX4_EARTH_RADIUS,
-        ]
+        let north = self.cos_lat0 * sin_lat - self.sin_lat0 * cos_lat * cos_dlon;
+        let east = cos_lat * sin_dlon;
+        if c < ANTIPODE_GUARD {
+            // PX4's expression: (north, east) has norm sin(c), scaled by c / sin(c).
+            let k = if c.abs() > 0.0 { c / c.sin() } else { 1.0 };
+            [k * north * PX4_EARTH_RADIUS, k * east * PX4_EARTH_RADIUS]
+        } else {
+            // Near the antipode sin(c) and (north, east) are both tiny and
+            // acos(arg) is ill-conditioned: take c = atan2(sin c, cos c) and
+            // normalise the direction, which keeps the distance c R exact.
+            let norm = north.hypot(east);
+            let dist = norm.atan2(arg) * PX4_EARTH_RADIUS;
+            if norm > 0.0 {
+                [dist * north / norm, dist * east / norm]
+            } else {
+                // Exactly antipodal: every direction is right; take south.
+                [-dist, 0.0]
+            }
+        }
     }
 
     /// Local `(x north, y east)` (metres) to `[lat, lon]` (radians).

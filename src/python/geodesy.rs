@@ -22,7 +22,10 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 
 /// The rows of an `(n, N)` view as `[f64; N]` points: borrowed when the view
 /// is C-contiguous, copied otherwise (F-order, sliced, negative strides).
-fn rows<'a, const N: usize>(name: &str, view: &'a ArrayView2<'_, f64>) -> Result<Cow<'a, [[f64; N]]>> {
+fn rows<'a, const N: usize>(
+    name: &str,
+    view: &'a ArrayView2<'_, f64>,
+) -> Result<Cow<'a, [[f64; N]]>> {
     if view.ncols() != N {
         return Err(Error::shape(
             name,
