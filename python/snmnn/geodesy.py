@@ -44,7 +44,7 @@ Bad input (wrong shape, NaN/inf, latitude outside [-90, 90] deg) raises
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Union
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -116,7 +116,7 @@ WGS84 = Ellipsoid(6378137.0, 1.0 / 298.257223563)
 #: GRS-80 (a = 6378137 m, 1/f = 298.257222100882711).
 GRS80 = Ellipsoid(6378137.0, 1.0 / 298.257222100882711)
 
-EllipsoidLike = Union[Ellipsoid, Literal["wgs84", "grs80", "sphere"]]
+EllipsoidLike = Ellipsoid | Literal["wgs84", "grs80", "sphere"]
 
 _NAMED = {"wgs84": WGS84, "grs80": GRS80, "sphere": Ellipsoid.sphere()}
 
