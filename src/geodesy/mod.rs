@@ -15,6 +15,7 @@
 
 pub mod batch;
 mod ecef;
+mod kernels;
 mod local;
 mod px4;
 
@@ -96,3 +97,6 @@ impl Default for Ellipsoid {
         Ellipsoid::WGS84
     }
 }
+
+#[cfg(test)]
+mod tests;
