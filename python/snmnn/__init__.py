@@ -1,8 +1,10 @@
 """snmnn: spectrally normalised memory neuron networks for GPS-denied multirotors."""
 
+from snmnn import geodesy
 from snmnn._core import TrainingError, __version__
 from snmnn.logs import FlightLog, LogError, load_log, split_flights, write_tlog
 from snmnn.mnn import SNMNN
+from snmnn.sim import simulate
 
 __all__ = [
     "SNMNN",
@@ -10,7 +12,9 @@ __all__ = [
     "LogError",
     "TrainingError",
     "__version__",
+    "geodesy",
     "load_log",
+    "simulate",
     "split_flights",
     "write_tlog",
 ]

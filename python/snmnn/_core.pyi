@@ -5,9 +5,19 @@ from typing import Any, final
 
 import numpy as np
 import numpy.typing as npt
+from numpy.typing import NDArray
 
 __version__: str
-__all__ = ["Mnn", "TrainingError", "__version__"]
+__all__ = [
+    "Mnn",
+    "TrainingError",
+    "__version__",
+    "geodesy_convert",
+    "map_project",
+    "map_reproject",
+    "sim_defaults",
+    "simulate",
+]
 
 class TrainingError(RuntimeError): ...
 
@@ -46,3 +56,55 @@ class Mnn:
     def get_params(self) -> dict[str, npt.NDArray[Any]]: ...
     def set_params(self, params: dict[str, npt.NDArray[Any]]) -> None: ...
     def config(self) -> dict[str, Any]: ...
+
+# geodesy (src/python/geodesy.rs)
+
+def geodesy_convert(
+    transform: str,
+    points: NDArray[np.float64],
+    origin: tuple[float, float, float] | None,
+    a: float,
+    f: float,
+    *,
+    degrees: bool = True,
+    name: str = "points",
+    threads: int | None = None,
+) -> NDArray[np.float64]: ...
+def map_project(
+    latlon: NDArray[np.float64],
+    lat0: float,
+    lon0: float,
+    *,
+    degrees: bool = True,
+    name: str = "latlon",
+    threads: int | None = None,
+) -> NDArray[np.float64]: ...
+def map_reproject(
+    xy: NDArray[np.float64],
+    lat0: float,
+    lon0: float,
+    *,
+    degrees: bool = True,
+    name: str = "xy",
+    threads: int | None = None,
+) -> NDArray[np.float64]: ...
+
+# Simulator (src/python/sim.rs)
+
+def simulate(
+    pattern: str,
+    duration_s: float,
+    seed: int,
+    *,
+    rate_hz: float = 50.0,
+    sim_hz: float = 500.0,
+    h0: float = 920.0,
+    vehicle: dict[str, Any] | None = None,
+    wind: dict[str, Any] | None = None,
+    noise: dict[str, float] | None = None,
+    pattern_opts: dict[str, float] | None = None,
+    calm: bool = False,
+    noiseless: bool = False,
+    mag_field: tuple[float, float, float] | None = None,
+) -> dict[str, Any]: ...
+def sim_defaults() -> dict[str, Any]: ...
