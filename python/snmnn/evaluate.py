@@ -1,0 +1,583 @@
+"""Evaluation protocol (SPEC §4): metrics, outage windows, and the comparison table.
+
+Every figure says which mode produced it:
+
+* ``teacher``: the true previous position is fed at every sample (one-step
+  prediction, what the paper's 5.84 cm measures). Baselines: persistence and
+  constant velocity.
+* ``free``: dead reckoning. For whole-flight figures only the first position
+  is known; in an outage window the true state at the window's anchor is
+  known and nothing after it. Baselines: hold, constant-velocity
+  extrapolation, physics dead reckoning (:mod:`snmnn.baselines`).
+* ``fused``: an EKF (:func:`snmnn.fusion.replay` or any callable with its
+  signature) fuses IMU, barometer and a position fix from the network, the
+  log's GPS, or nothing.
+
+Metrics (all in metres, ENU):
+
+* whole-flight RMSE = sqrt(mean_k ||yhat_k - y_k||^2) over the resampled
+  samples k = 1..N-1 of every test flight pooled, and the per-axis RMSEs;
+* outage windows of ``window_s`` seconds, tiled over each test flight: the
+  first anchor is the first sample at least ``warmup_s`` after the flight's
+  start, each window covers the ``n = round(window_s * rate)`` samples after
+  its anchor, and the next anchor is the previous window's last sample, so
+  windows are back to back and never overlap; windows that would run past
+  the flight's end are dropped (a flight shorter than ``warmup_s + window_s``
+  has none). Per window: the error at its last sample, the sum of squared
+  errors of its n samples, and the distance travelled (sum of the true
+  step lengths ||y_k - y_{k-1}|| over its samples). Pooled over all windows of
+  all flights: the mean end error, the RMSE over every in-window sample, and
+  drift = 100 * sum(end errors) / sum(distances) (a ratio of sums: per-window
+  ratios explode on windows spent hovering).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from snmnn.baselines import (
+    Physics,
+    constant_velocity,
+    cv_extrapolation,
+    hold,
+    persistence,
+    velocity,
+)
+from snmnn.estimator import Estimator, prepare_log
+
+__all__ = [
+    "DEFAULT_WINDOWS",
+    "WARMUP_S",
+    "Comparison",
+    "Row",
+    "WindowResult",
+    "WindowSummary",
+    "axis_rmse",
+    "compare",
+    "rmse",
+    "summarise_windows",
+    "tile_windows",
+    "window_errors",
+    "window_result",
+]
+
+#: Outage window lengths, seconds.
+DEFAULT_WINDOWS: tuple[float, ...] = (2.0, 10.0, 30.0, 60.0)
+#: Seconds from a flight's start before its first outage window.
+WARMUP_S = 3.0
+
+FusionFn = Callable[..., Any]
+
+
+def _pair(pred: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    p = np.asarray(pred, dtype=np.float64)
+    y = np.asarray(truth, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape != y.shape or p.shape[0] == 0:
+        raise ValueError(f"pred and truth: expected equal (M, 3) shapes with M >= 1, got {p.shape} "
+                         f"and {y.shape}")
+    return p, y
+
+
+def rmse(pred: np.ndarray, truth: np.ndarray) -> float:
+    """3-D RMSE sqrt(mean_k ||pred_k - truth_k||^2) of (M, 3) arrays, metres."""
+    p, y = _pair(pred, truth)
+    return float(np.sqrt(np.mean(np.sum((p - y) ** 2, axis=1))))
+
+
+def axis_rmse(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(3,) per-axis RMSE (x, y, z) of (M, 3) arrays, metres."""
+    p, y = _pair(pred, truth)
+    return np.sqrt(np.mean((p - y) ** 2, axis=0))
+
+
+# -- outage windows -----------------------------------------------------------
+def tile_windows(t: np.ndarray, window_s: float, warmup_s: float = WARMUP_S) -> list[tuple[int, int]]:
+    """Back-to-back outage windows on a uniform clock (see the module docstring).
+
+    Args:
+        t: (N,) seconds, uniformly sampled.
+        window_s: window length, seconds (> 0).
+        warmup_s: time from t[0] to the first anchor, seconds (>= 0).
+
+    Returns:
+        (j0, j1) pairs: the anchor (last known sample) and the window's last
+        sample; the window's samples are j0+1..j1, j1 - j0 = round(window_s * rate).
+    """
+    tt = np.asarray(t, dtype=np.float64)
+    if tt.ndim != 1 or tt.shape[0] < 2:
+        raise ValueError(f"t: expected shape (N,) with N >= 2, got {tt.shape}")
+    if not (np.isfinite(window_s) and window_s > 0):
+        raise ValueError(f"window_s: must be positive, got {window_s!r}")
+    if not (np.isfinite(warmup_s) and warmup_s >= 0):
+        raise ValueError(f"warmup_s: must be >= 0, got {warmup_s!r}")
+    dt = float(np.median(np.diff(tt)))
+    n = max(1, round(window_s / dt))
+    j0 = int(np.searchsorted(tt - tt[0], warmup_s - 1e-9 * dt, side="left"))
+    out = []
+    while j0 + n <= tt.shape[0] - 1:
+        out.append((j0, j0 + n))
+        j0 += n
+    return out
+
+
+@dataclass(frozen=True)
+class WindowResult:
+    """Errors of one outage window.
+
+    Attributes:
+        window_s: nominal length, s. j0: anchor sample. j1: last sample.
+        t_start: time of the anchor, s. end_error: ||yhat_{j1} - y_{j1}||, m.
+        sq_error_sum: sum of ||yhat_k - y_k||^2 over k = j0+1..j1, m^2.
+        n_samples: j1 - j0. distance: true distance travelled over the window, m.
+    """
+
+    window_s: float
+    j0: int
+    j1: int
+    t_start: float
+    end_error: float
+    sq_error_sum: float
+    n_samples: int
+    distance: float
+
+    @property
+    def rmse(self) -> float:
+        """RMSE inside the window, metres."""
+        return math.sqrt(self.sq_error_sum / self.n_samples)
+
+
+def window_result(pred: np.ndarray, truth: np.ndarray, t: np.ndarray, j0: int, j1: int,
+                  window_s: float | None = None) -> WindowResult:
+    """Errors of the predictions of samples j0+1..j1.
+
+    Args:
+        pred: (j1 - j0, 3) predictions of samples j0+1..j1, metres.
+        truth: (N, 3) true positions, metres. t: (N,) seconds.
+        j0: anchor. j1: last sample. window_s: nominal length (default t[j1] - t[j0]).
+    """
+    y = np.asarray(truth, dtype=np.float64)
+    p = np.asarray(pred, dtype=np.float64)
+    if not (0 <= j0 < j1 < y.shape[0]):
+        raise ValueError(f"window: need 0 <= j0 < j1 < {y.shape[0]}, got ({j0}, {j1})")
+    if p.shape != (j1 - j0, 3):
+        raise ValueError(f"pred: expected shape ({j1 - j0}, 3) for samples {j0 + 1}..{j1}, got {p.shape}")
+    e = p - y[j0 + 1 : j1 + 1]
+    sq = np.sum(e * e, axis=1)
+    dist = float(np.sum(np.linalg.norm(np.diff(y[j0 : j1 + 1], axis=0), axis=1)))
+    tt = np.asarray(t, dtype=np.float64)
+    w = float(tt[j1] - tt[j0]) if window_s is None else float(window_s)
+    return WindowResult(w, int(j0), int(j1), float(tt[j0]), float(math.sqrt(sq[-1])), float(sq.sum()),
+                        int(j1 - j0), dist)
+
+
+def window_errors(track: np.ndarray | Callable[[int, int], np.ndarray], truth: np.ndarray,
+                  t: np.ndarray, windows: Iterable[float] = DEFAULT_WINDOWS, *,
+                  warmup_s: float = WARMUP_S) -> list[WindowResult]:
+    """Tiles outage windows over one flight and measures each.
+
+    Args:
+        track: either (N, 3) predictions aligned with ``truth`` (one track for
+            every window, row 0 unused), or a callable ``track(j0, j1)``
+            returning the (j1 - j0, 3) predictions of samples j0+1..j1 made
+            knowing the truth up to j0 (dead reckoning restarts per window).
+        truth: (N, 3) true positions, metres. t: (N,) seconds, uniform.
+        windows: window lengths, seconds.
+        warmup_s: seconds before the first anchor.
+
+    Returns:
+        One :class:`WindowResult` per window, in order of length then time.
+    """
+    y = np.asarray(truth, dtype=np.float64)
+    tt = np.asarray(t, dtype=np.float64)
+    if y.ndim != 2 or y.shape[1] != 3 or tt.shape != (y.shape[0],):
+        raise ValueError(f"truth and t: expected (N, 3) and (N,), got {y.shape} and {tt.shape}")
+    if callable(track):
+        fn = track
+    else:
+        arr = np.asarray(track, dtype=np.float64)
+        if arr.shape != y.shape:
+            raise ValueError(f"track: expected shape {y.shape} to match truth, got {arr.shape}")
+
+        def fn(j0: int, j1: int) -> np.ndarray:
+            return arr[j0 + 1 : j1 + 1]
+
+    out = []
+    for w in windows:
+        for j0, j1 in tile_windows(tt, float(w), warmup_s):
+            out.append(window_result(fn(j0, j1), y, tt, j0, j1, float(w)))
+    return out
+
+
+@dataclass(frozen=True)
+class WindowSummary:
+    """Pooled errors of every window of one length (module docstring).
+
+    Attributes:
+        window_s: length, s. n_windows: how many. end_error: mean end error, m.
+        rmse: RMSE over every in-window sample, m. drift_pct: 100 * sum of end
+        errors / sum of distances travelled (NaN without distance).
+    """
+
+    window_s: float
+    n_windows: int
+    end_error: float
+    rmse: float
+    drift_pct: float
+
+
+def summarise_windows(results: Iterable[WindowResult],
+                      windows: Iterable[float] = DEFAULT_WINDOWS) -> dict[float, WindowSummary]:
+    """Pools window results by length; lengths with no window give NaNs and n_windows 0."""
+    res = list(results)
+    out = {}
+    for w in windows:
+        sel = [r for r in res if r.window_s == float(w)]
+        if not sel:
+            out[float(w)] = WindowSummary(float(w), 0, math.nan, math.nan, math.nan)
+            continue
+        end = float(np.mean([r.end_error for r in sel]))
+        rm = math.sqrt(sum(r.sq_error_sum for r in sel) / sum(r.n_samples for r in sel))
+        dist = sum(r.distance for r in sel)
+        drift = 100.0 * sum(r.end_error for r in sel) / dist if dist > 0 else math.nan
+        out[float(w)] = WindowSummary(float(w), len(sel), end, rm, drift)
+    return out
+
+
+# -- the comparison table -----------------------------------------------------
+@dataclass
+class Row:
+    """One line of a :class:`Comparison`.
+
+    Attributes:
+        name: the estimator or baseline. mode: ``"teacher"``, ``"free"`` or ``"fused"``.
+        rmse_3d, rmse_x, rmse_y, rmse_z: whole-flight RMSEs, m (NaN if not measured).
+        windows: window length (s) -> :class:`WindowSummary` (empty in teacher mode).
+    """
+
+    name: str
+    mode: str
+    rmse_3d: float
+    rmse_x: float
+    rmse_y: float
+    rmse_z: float
+    windows: dict[float, WindowSummary] = field(default_factory=dict)
+
+
+class _Acc:
+    """Accumulates whole-flight squared errors and window results of one row."""
+
+    def __init__(self) -> None:
+        self.sq = np.zeros(3)
+        self.n = 0
+        self.windows: list[WindowResult] = []
+
+    def add(self, pred: np.ndarray, truth: np.ndarray) -> None:
+        p, y = _pair(pred, truth)
+        self.sq += np.sum((p - y) ** 2, axis=0)
+        self.n += p.shape[0]
+
+    def row(self, name: str, mode: str, windows: Sequence[float], with_windows: bool) -> Row:
+        if self.n:
+            ax = np.sqrt(self.sq / self.n)
+            r3 = float(np.sqrt(self.sq.sum() / self.n))
+        else:
+            ax, r3 = np.full(3, math.nan), math.nan
+        summ = summarise_windows(self.windows, windows) if with_windows else {}
+        return Row(name, mode, r3, float(ax[0]), float(ax[1]), float(ax[2]), summ)
+
+
+def _fmt(v: float, digits: int) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def _wlabel(w: float) -> str:
+    return f"{w:g}s"
+
+
+@dataclass
+class Comparison:
+    """The evaluation table of :func:`compare`.
+
+    Attributes:
+        rows: the lines, teacher rows first, then free, then fused.
+        windows: the window lengths, seconds.
+        n_test_flights: number of test flights. rate_hz: evaluation rate, Hz.
+        warmup_s: seconds before the first window of each flight.
+        physics: the fitted physics baseline (c, k_d) or None.
+        estimators: name -> the Estimator evaluated.
+    """
+
+    rows: list[Row]
+    windows: tuple[float, ...]
+    n_test_flights: int
+    rate_hz: float
+    warmup_s: float
+    physics: Physics | None = None
+    estimators: dict[str, Estimator] = field(default_factory=dict)
+
+    def row(self, name: str, mode: str) -> Row:
+        """The row with this name and mode (KeyError if absent)."""
+        for r in self.rows:
+            if r.name == name and r.mode == mode:
+                return r
+        raise KeyError(f"no row ({name!r}, {mode!r}); rows: {[(r.name, r.mode) for r in self.rows]}")
+
+    def columns(self) -> list[str]:
+        """Column names of :meth:`records` (metres unless the name says %)."""
+        cols = ["name", "mode", "rmse_3d_m", "rmse_x_m", "rmse_y_m", "rmse_z_m"]
+        for w in self.windows:
+            lab = f"{w:g}"
+            cols += [f"n_windows_{lab}s", f"end_error_{lab}s_m", f"rmse_{lab}s_m", f"drift_{lab}s_pct"]
+        return cols
+
+    def records(self) -> list[dict[str, Any]]:
+        """One dict per row with the keys of :meth:`columns`."""
+        out = []
+        for r in self.rows:
+            d: dict[str, Any] = {"name": r.name, "mode": r.mode, "rmse_3d_m": r.rmse_3d,
+                                 "rmse_x_m": r.rmse_x, "rmse_y_m": r.rmse_y, "rmse_z_m": r.rmse_z}
+            for w in self.windows:
+                s = r.windows.get(float(w))
+                lab = f"{w:g}"
+                d[f"n_windows_{lab}s"] = s.n_windows if s else 0
+                d[f"end_error_{lab}s_m"] = s.end_error if s else math.nan
+                d[f"rmse_{lab}s_m"] = s.rmse if s else math.nan
+                d[f"drift_{lab}s_pct"] = s.drift_pct if s else math.nan
+            out.append(d)
+        return out
+
+    def to_markdown(self) -> str:
+        """A Markdown table: RMSEs and window errors in metres, drift in %."""
+        head = ["name", "mode", "RMSE 3-D (m)", "x (m)", "y (m)", "z (m)"]
+        for w in self.windows:
+            n = max((r.windows[float(w)].n_windows for r in self.rows if float(w) in r.windows),
+                    default=0)
+            lab = _wlabel(w)
+            head += [f"{lab} end (m) [n={n}]", f"{lab} RMSE (m)", f"{lab} drift (%)"]
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for r in self.rows:
+            cells = [r.name, r.mode] + [_fmt(v, 4) for v in (r.rmse_3d, r.rmse_x, r.rmse_y, r.rmse_z)]
+            for w in self.windows:
+                s = r.windows.get(float(w))
+                cells += ([_fmt(s.end_error, 4), _fmt(s.rmse, 4), _fmt(s.drift_pct, 1)] if s
+                          else ["-", "-", "-"])
+            lines.append("| " + " | ".join(cells) + " |")
+        note = (f"\n{self.n_test_flights} test flight(s) at {self.rate_hz:g} Hz; windows tiled back to "
+                f"back after a {self.warmup_s:g} s warm-up; n = windows per length.")
+        return "\n".join(lines) + "\n" + note + "\n"
+
+    def to_csv(self, path: str | os.PathLike[str] | None = None) -> str:
+        """The table as CSV text (columns of :meth:`columns`); also written to ``path`` if given."""
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=self.columns(), lineterminator="\n")
+        writer.writeheader()
+        for rec in self.records():
+            writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in rec.items()})
+        text = buf.getvalue()
+        if path is not None:
+            with open(path, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+        return text
+
+    def to_frame(self) -> Any:
+        """The table as a pandas DataFrame (ImportError if pandas is not installed)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("Comparison.to_frame needs pandas: pip install pandas "
+                              "(or use to_csv / to_markdown)") from None
+        return pd.DataFrame(self.records(), columns=self.columns())
+
+
+def _default_fusion() -> FusionFn | None:
+    try:
+        from snmnn.fusion import replay  # type: ignore[attr-defined]
+    except ImportError:
+        return None
+    return replay  # type: ignore[no-any-return]
+
+
+def _on_clock(result: Any, t: np.ndarray) -> np.ndarray:
+    """A fusion result's (M, 3) positions linearly interpolated onto t (N,)."""
+    rt = np.asarray(result.t, dtype=np.float64)
+    rp = np.asarray(result.pos, dtype=np.float64)
+    if rp.ndim != 2 or rp.shape[1] != 3 or rt.shape != (rp.shape[0],):
+        raise ValueError(f"fusion result: expected t (M,) and pos (M, 3), got {rt.shape} and {rp.shape}")
+    return np.stack([np.interp(t, rt, rp[:, i]) for i in range(3)], axis=1)
+
+
+def _name_estimators(estimators: Mapping[str, Estimator] | Sequence[Estimator]) -> dict[str, Estimator]:
+    if isinstance(estimators, Mapping):
+        named = dict(estimators)
+    else:
+        ests = list(estimators)
+        sn = [e for e in ests if e.gamma is not None]
+        named = {}
+        for e in ests:
+            if e.gamma is None:
+                base = "MNN"
+            else:
+                base = "SN-MNN" if len(sn) == 1 else f"SN-MNN (gamma={e.gamma:g})"
+            name, i = base, 2
+            while name in named:
+                name, i = f"{base} #{i}", i + 1
+            named[name] = e
+    for name, e in named.items():
+        if not isinstance(e, Estimator):
+            raise TypeError(f"estimators[{name!r}]: expected an Estimator, got {type(e).__name__}")
+    return named
+
+
+def _evaluate_flight(log: Any, rate: float, named: dict[str, Estimator], physics: Physics,
+                     windows: tuple[float, ...], warmup_s: float, fuse: FusionFn | None,
+                     acc: dict[tuple[str, str], _Acc]) -> None:
+    """Adds one test flight's errors to every row's accumulator."""
+    res = prepare_log(log, rate)
+    t, y = res.t, res.pos
+    n = len(t)
+    tiles = [(w, j0, j1) for w in windows for j0, j1 in tile_windows(t, w, warmup_s)]
+    vel = velocity(res)
+
+    def add_windows(key: tuple[str, str], fn: Callable[[int, int], np.ndarray]) -> None:
+        for w, j0, j1 in tiles:
+            acc[key].windows.append(window_result(fn(j0, j1), y, t, j0, j1, w))
+
+    for name, est in named.items():
+        st = est.stepper(log)
+        if st.t.shape != t.shape or not np.array_equal(st.truth, y):
+            raise ValueError(f"compare: {name} resamples {log.meta.get('source', 'a log')} "
+                             "differently from the baselines")
+        acc[(name, "teacher")].add(st.warm(n), y[1:])
+        acc[(name, "free")].add(st.free(0), y[1:])
+        add_windows((name, "free"), st.free)
+    acc[("persistence", "teacher")].add(persistence(y), y[1:])
+    acc[("constant velocity", "teacher")].add(constant_velocity(y), y[1:])
+    acc[("hold", "free")].add(hold(y, 0, n - 1), y[1:])
+    add_windows(("hold", "free"), lambda j0, j1: hold(y, j0, j1))
+    key = ("constant-velocity extrapolation", "free")
+    acc[key].add(cv_extrapolation(t, y, vel, 0, n - 1), y[1:])
+    add_windows(key, lambda j0, j1: cv_extrapolation(t, y, vel, j0, j1))
+    key = ("physics dead reckoning", "free")
+    acc[key].add(physics.rollout(res, 0, n - 1, vel), y[1:])
+    add_windows(key, lambda j0, j1: physics.rollout(res, j0, j1, vel))
+
+    if fuse is not None:
+        sources: list[tuple[str, Any, Any]] = [(nm, e, e) for nm, e in named.items()]
+        sources += [("EKF IMU+baro", None, "gps")]
+        for name, whole_src, window_src in sources:
+            whole = _on_clock(fuse(log, whole_src, outage=None), t)
+            acc[(name, "fused")].add(whole[1:], y[1:])
+            for w, j0, j1 in tiles:
+                track = _on_clock(fuse(log, window_src, outage=(float(t[j0]), float(t[j1]))), t)
+                acc[(name, "fused")].windows.append(
+                    window_result(track[j0 + 1 : j1 + 1], y, t, j0, j1, w))
+        gps = _on_clock(fuse(log, "gps", outage=None), t)
+        key = ("EKF GPS (no outage)", "fused")
+        acc[key].add(gps[1:], y[1:])
+        add_windows(key, lambda j0, j1, g=gps: g[j0 + 1 : j1 + 1])
+
+
+def compare(train: Sequence[Any], test: Sequence[Any], *,
+            gammas: Sequence[float | None] = (1.0, None),
+            estimators: Mapping[str, Estimator] | Sequence[Estimator] | None = None,
+            windows: Sequence[float] = DEFAULT_WINDOWS, epochs: int = 50,
+            fusion: FusionFn | bool | None = None, warmup_s: float = WARMUP_S,
+            progress: bool = False, **estimator_options: Any) -> Comparison:
+    """Trains (if needed) and evaluates estimators against the baselines on test flights.
+
+    Args:
+        train: training FlightLogs (the physics baseline and any unfitted
+            estimator are fitted on these only).
+        test: test FlightLogs (whole flights, never seen in training).
+        gammas: one Estimator per gamma is trained when ``estimators`` is
+            None (None = the plain MNN); named "SN-MNN" and "MNN".
+        estimators: instead of gammas, the estimators to evaluate (a name ->
+            Estimator mapping or a sequence); unfitted ones are fitted on
+            ``train`` for ``epochs``. All must share one ``rate_hz``.
+        windows: outage window lengths, seconds.
+        epochs: training epochs for the estimators trained here.
+        fusion: an EKF replay callable ``fusion(log, source, outage=...)``
+            returning an object with ``.t`` (M,) s and ``.pos`` (M, 3) ENU m;
+            None uses :func:`snmnn.fusion.replay` when that module imports,
+            False disables the fused rows. It is called with ``source`` an
+            Estimator (the network's position is the fix), ``"gps"`` (the
+            log's own fix) or None (IMU + barometer only), and ``outage`` None
+            (the whole flight) or ``(t0, t1)`` seconds (no GPS fix inside).
+            Rows: "<name>" fused (whole flight: ``(est, None)``; windows:
+            ``(est, (t0, t1))``), "EKF IMU+baro" (``(None, None)``; windows:
+            ``("gps", (t0, t1))``, GPS up to the outage and IMU + baro in it),
+            "EKF GPS" (``("gps", None)`` for both, no outage: the upper bound).
+        warmup_s: seconds before each flight's first window.
+        progress: progress bars (training epochs, test flights).
+        **estimator_options: passed to :class:`Estimator` for the estimators
+            trained here (hidden, features, target, rate_hz, lr, seed, ...).
+
+    Returns:
+        A :class:`Comparison`.
+    """
+    train, test = list(train), list(test)
+    if not train or not test:
+        raise ValueError(f"compare: need training and test flights, got {len(train)} and {len(test)}")
+    windows = tuple(float(w) for w in windows)
+    if estimators is None:
+        ests = [Estimator(gamma=g, **estimator_options) for g in gammas]
+        named = _name_estimators(ests)
+    else:
+        if estimator_options:
+            raise TypeError(f"compare: estimator options {sorted(estimator_options)} are only "
+                            "used with gammas, not with estimators=")
+        named = _name_estimators(estimators)
+    for e in named.values():
+        if not e.fitted:
+            e.fit(train, epochs=epochs, progress=progress)
+    rates = {e.rate_hz for e in named.values()}
+    if len(rates) > 1:
+        raise ValueError(f"compare: estimators run at different rates {sorted(rates)}; use one rate_hz")
+    rate = rates.pop() if rates else float(estimator_options.get("rate_hz", 50.0))
+    fuse: FusionFn | None
+    if fusion is None or fusion is True:
+        fuse = _default_fusion()
+        if fusion is True and fuse is None:
+            raise ImportError("compare: fusion=True but snmnn.fusion.replay is not importable")
+    elif fusion is False:
+        fuse = None
+    elif callable(fusion):
+        fuse = fusion
+    else:
+        raise TypeError(f"fusion: expected a callable, None or False, got {type(fusion).__name__}")
+
+    physics = Physics.fit([prepare_log(log, rate) for log in train])
+
+    keys: list[tuple[str, str]] = []
+    for name in named:
+        keys.append((name, "teacher"))
+    keys += [("persistence", "teacher"), ("constant velocity", "teacher")]
+    for name in named:
+        keys.append((name, "free"))
+    keys += [("hold", "free"), ("constant-velocity extrapolation", "free"),
+             ("physics dead reckoning", "free")]
+    if fuse is not None:
+        for name in named:
+            keys.append((name, "fused"))
+        keys += [("EKF IMU+baro", "fused"), ("EKF GPS (no outage)", "fused")]
+    acc = {k: _Acc() for k in keys}
+
+    flights: Iterable[Any] = test
+    if progress:
+        from tqdm.auto import tqdm
+
+        flights = tqdm(test, desc="evaluating", unit="flight")
+    for log in flights:
+        _evaluate_flight(log, rate, named, physics, windows, warmup_s, fuse, acc)
+
+    rows = [acc[k].row(k[0], k[1], windows, with_windows=k[1] != "teacher") for k in keys]
+    return Comparison(rows=rows, windows=windows, n_test_flights=len(test), rate_hz=rate,
+                      warmup_s=float(warmup_s), physics=physics, estimators=named)

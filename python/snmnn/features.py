@@ -1,0 +1,334 @@
+"""Network inputs and targets built from a FlightLog, and their standardisation (SPEC §3).
+
+The network predicts the position y_k at sample k from the previous position
+y_{k-1} and the current exogenous inputs u_k (rotor speeds, attitude). The
+inputs are therefore split into two parts:
+
+* the *previous position* (3 columns, ENU metres), which the caller chooses:
+  the true previous position (teacher mode), the network's own last output
+  (free mode) or an EKF's fused position (fused mode);
+* the *exogenous* columns, which depend only on the log.
+
+Feature sets (columns in this order):
+
+* ``"paper"`` (11): previous position x, y, z (m); rotor speeds
+  ``rpm / omega_max`` (4, dimensionless); attitude quaternion w, x, y, z (4).
+* ``"euler"`` (10): previous position (3); rotor speeds (4); roll, pitch, yaw
+  (3, radians, Z-Y-X convention; yaw unwrapped so it is continuous).
+* ``"thrust"`` (14): the ``"paper"`` columns plus the world-frame thrust
+  direction scaled by the summed squared normalised rotor speeds,
+  ``R(q) e_z * sum_i(omega_bar_i^2)`` (3), the term of Eq. (1) that drives the
+  acceleration.
+
+The quaternion is made continuous before it is used: q and -q are the same
+attitude, so every sample is flipped onto the hemisphere of the one before it,
+and the first sample of a flight onto w >= 0 (so that different flights agree
+on the sign of a level attitude). Without this a sign flip would be a jump of
+norm 2 in four inputs at no change in attitude.
+
+Targets: ``"position"`` (y_k, metres) or ``"delta"`` (y_k - y_{k-1}, metres).
+Rows of (X, Y) are the samples k = 1..N-1 of a log (sample 0 has no previous
+position).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "FEATURE_SETS",
+    "TARGETS",
+    "Scaler",
+    "continuous_quat",
+    "exogenous",
+    "feature_names",
+    "inputs",
+    "make_xy",
+    "n_features",
+    "quat_to_euler",
+    "rotation_matrices",
+    "targets",
+    "thrust_vector",
+]
+
+#: Feature set name -> number of input columns.
+FEATURE_SETS: dict[str, int] = {"paper": 11, "euler": 10, "thrust": 14}
+#: Target names.
+TARGETS: tuple[str, ...] = ("position", "delta")
+
+_POS = ["prev_x", "prev_y", "prev_z"]
+_RPM = ["rpm1", "rpm2", "rpm3", "rpm4"]
+_NAMES: dict[str, list[str]] = {
+    "paper": _POS + _RPM + ["qw", "qx", "qy", "qz"],
+    "euler": _POS + _RPM + ["roll", "pitch", "yaw"],
+    "thrust": _POS + _RPM + ["qw", "qx", "qy", "qz", "thrust_x", "thrust_y", "thrust_z"],
+}
+
+
+def check_features(features: str) -> str:
+    """Returns ``features`` if it names a feature set, else raises ValueError."""
+    if not isinstance(features, str) or features not in FEATURE_SETS:
+        raise ValueError(f"features: expected one of {sorted(FEATURE_SETS)}, got {features!r}")
+    return features
+
+
+def check_target(target: str) -> str:
+    """Returns ``target`` if it names a target, else raises ValueError."""
+    if not isinstance(target, str) or target not in TARGETS:
+        raise ValueError(f"target: expected one of {list(TARGETS)}, got {target!r}")
+    return target
+
+
+def n_features(features: str) -> int:
+    """Number of input columns of a feature set (11, 10 or 14)."""
+    return FEATURE_SETS[check_features(features)]
+
+
+def feature_names(features: str) -> list[str]:
+    """Column names of a feature set, in order."""
+    return list(_NAMES[check_features(features)])
+
+
+def _array(name: str, value: Any, tail: tuple[int, ...]) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim != 1 + len(tail) or arr.shape[1:] != tail:
+        raise ValueError(f"{name}: expected shape (N, {', '.join(map(str, tail))}), got {arr.shape}")
+    return arr
+
+
+# -- attitude ---------------------------------------------------------------
+def continuous_quat(quat: np.ndarray) -> np.ndarray:
+    """Sign-continuous copy of a quaternion sequence.
+
+    Args:
+        quat: (N, 4) unit quaternions (w, x, y, z).
+
+    Returns:
+        (N, 4): the same attitudes with the first sample on w >= 0 and every
+        later sample on the hemisphere of the one before it (q_k . q_{k-1} >= 0).
+    """
+    q = _array("quat", quat, (4,)).copy()
+    if q.shape[0] == 0:
+        return q
+    if q[0, 0] < 0:
+        q[0] = -q[0]
+    dots = np.einsum("ij,ij->i", q[1:], q[:-1])
+    # A flip at sample k flips every later sample relative to the raw input.
+    flips = np.cumsum(dots < 0) % 2
+    q[1:][flips == 1] *= -1.0
+    return q
+
+
+def rotation_matrices(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrices of body -> world quaternions.
+
+    Args:
+        quat: (N, 4) unit quaternions (w, x, y, z).
+
+    Returns:
+        (N, 3, 3) float64: R with v_world = R @ v_body.
+    """
+    q = _array("quat", quat, (4,))
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    r = np.empty((q.shape[0], 3, 3))
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - w * z)
+    r[:, 0, 2] = 2 * (x * z + w * y)
+    r[:, 1, 0] = 2 * (x * y + w * z)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - w * x)
+    r[:, 2, 0] = 2 * (x * z - w * y)
+    r[:, 2, 1] = 2 * (y * z + w * x)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+def quat_to_euler(quat: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (Z-Y-X, body -> world) of a quaternion sequence.
+
+    Args:
+        quat: (N, 4) unit quaternions (w, x, y, z).
+
+    Returns:
+        (N, 3) radians: roll in (-pi, pi], pitch in [-pi/2, pi/2], yaw
+        unwrapped along the sequence (continuous, may leave (-pi, pi]).
+    """
+    q = _array("quat", quat, (4,))
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
+def thrust_vector(quat: np.ndarray, rpm_norm: np.ndarray) -> np.ndarray:
+    """World-frame thrust direction scaled by summed squared rotor speeds.
+
+    Args:
+        quat: (N, 4) unit quaternions (w, x, y, z), body -> world.
+        rpm_norm: (N, 4) normalised rotor speeds omega / omega_max.
+
+    Returns:
+        (N, 3): ``R(q) e_z * sum_i(omega_bar_i^2)`` (dimensionless; Eq. (1)'s
+        thrust acceleration divided by K_omega * omega_max^2 / m).
+    """
+    q = _array("quat", quat, (4,))
+    w = _array("rpm_norm", rpm_norm, (4,))
+    if w.shape[0] != q.shape[0]:
+        raise ValueError(f"rpm_norm: expected {q.shape[0]} samples to match quat, got {w.shape[0]}")
+    ez = rotation_matrices(q)[:, :, 2]
+    return ez * np.sum(w * w, axis=1)[:, None]
+
+
+# -- inputs and targets -----------------------------------------------------
+def _log_streams(log: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(pos, rpm_norm, quat) of a log, ValueError naming the source and stream if absent."""
+    meta = getattr(log, "meta", None)
+    src = meta.get("source") if isinstance(meta, dict) else None
+    where = f"{src}" if src else "log"
+    out = []
+    for name in ("pos", "rpm", "quat"):
+        value = getattr(log, name, None)
+        if value is None:
+            raise ValueError(f"{where}: stream {name!r} is missing; the features need pos, rpm and quat")
+        out.append(np.asarray(value, dtype=np.float64))
+    omega_max = getattr(log, "omega_max", None)
+    if omega_max is None or not np.isfinite(omega_max) or omega_max <= 0:
+        raise ValueError(f"{where}: omega_max must be a positive rev/min, got {omega_max!r}")
+    return out[0], out[1] / float(omega_max), out[2]
+
+
+def exogenous(log: Any, features: str = "paper") -> np.ndarray:
+    """The columns of a feature set that do not depend on the previous position.
+
+    Args:
+        log: a FlightLog (pos, rpm, quat, omega_max are used).
+        features: ``"paper"``, ``"euler"`` or ``"thrust"``.
+
+    Returns:
+        (N, n_features - 3) float64, one row per sample of the log (row k is
+        u_k, the inputs current at sample k).
+
+    Raises:
+        ValueError: unknown feature set, or the log lacks a needed stream
+            (the message names the log's source and the stream).
+    """
+    check_features(features)
+    _, rpm_norm, quat = _log_streams(log)
+    q = continuous_quat(quat)
+    if features == "paper":
+        return np.hstack([rpm_norm, q])
+    if features == "euler":
+        return np.hstack([rpm_norm, quat_to_euler(q)])
+    return np.hstack([rpm_norm, q, thrust_vector(q, rpm_norm)])
+
+
+def inputs(prev_pos: np.ndarray, exo: np.ndarray) -> np.ndarray:
+    """Network inputs from previous positions and exogenous rows.
+
+    Args:
+        prev_pos: (M, 3) previous positions, ENU metres; row j is the previous
+            position used to predict the sample whose exogenous row is exo[j].
+        exo: (M, n_features - 3) exogenous rows (see :func:`exogenous`).
+
+    Returns:
+        (M, n_features) float64: ``[prev_pos, exo]``.
+    """
+    p = _array("prev_pos", prev_pos, (3,))
+    e = np.asarray(exo, dtype=np.float64)
+    if e.ndim != 2 or e.shape[0] != p.shape[0]:
+        raise ValueError(f"exo: expected shape ({p.shape[0]}, n), got {e.shape}")
+    return np.hstack([p, e])
+
+
+def targets(pos: np.ndarray, target: str = "position") -> np.ndarray:
+    """Training targets of a position sequence (teacher previous positions).
+
+    Args:
+        pos: (N, 3) true positions, ENU metres.
+        target: ``"position"`` (y_k) or ``"delta"`` (y_k - y_{k-1}).
+
+    Returns:
+        (N - 1, 3) metres, rows for k = 1..N-1.
+    """
+    check_target(target)
+    p = _array("pos", pos, (3,))
+    return p[1:].copy() if target == "position" else np.diff(p, axis=0)
+
+
+def make_xy(log: Any, features: str = "paper", target: str = "position",
+            prev_pos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(X, Y) of one log, rows k = 1..N-1.
+
+    Args:
+        log: a FlightLog on the clock the network runs at.
+        features: feature set name.
+        target: target name.
+        prev_pos: (N - 1, 3) previous positions to feed, ENU metres (row j is
+            the previous position for sample j + 1); None: the true ones,
+            ``log.pos[:-1]`` (teacher forcing).
+
+    Returns:
+        X (N - 1, n_features) and Y (N - 1, 3) float64. Y is always built
+        from the true positions (it is what the network is trained towards).
+    """
+    pos, _, _ = _log_streams(log)
+    exo = exogenous(log, features)
+    prev = pos[:-1] if prev_pos is None else prev_pos
+    return inputs(prev, exo[1:]), targets(pos, target)
+
+
+# -- standardisation --------------------------------------------------------
+@dataclass
+class Scaler:
+    """Per-column standardisation z = (v - mean) / std.
+
+    Columns whose standard deviation is zero (or below 1e-12 of the column's
+    magnitude, e.g. a rotor speed that never changes) get std = 1, so they are
+    centred but not blown up.
+
+    Attributes:
+        mean: (n,) column means. std: (n,) column standard deviations (> 0).
+    """
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.mean = np.asarray(self.mean, dtype=np.float64).reshape(-1)
+        self.std = np.asarray(self.std, dtype=np.float64).reshape(-1)
+        if self.mean.shape != self.std.shape:
+            raise ValueError(f"Scaler: mean {self.mean.shape} and std {self.std.shape} differ in shape")
+        if not (np.all(np.isfinite(self.mean)) and np.all(np.isfinite(self.std)) and np.all(self.std > 0)):
+            raise ValueError("Scaler: mean must be finite and std finite and positive")
+
+    @classmethod
+    def fit(cls, data: np.ndarray) -> Scaler:
+        """Statistics of the rows of ``data`` (T, n); T >= 1."""
+        d = np.asarray(data, dtype=np.float64)
+        if d.ndim != 2 or d.shape[0] < 1:
+            raise ValueError(f"Scaler.fit: expected a (T, n) array with T >= 1, got shape {d.shape}")
+        if not np.all(np.isfinite(d)):
+            raise ValueError("Scaler.fit: data contain NaN or infinite values")
+        mean = d.mean(axis=0)
+        std = d.std(axis=0)
+        tiny = std <= 1e-12 * np.maximum(1.0, np.abs(mean))
+        std[tiny] = 1.0
+        return cls(mean, std)
+
+    def _check(self, v: np.ndarray) -> np.ndarray:
+        a = np.asarray(v, dtype=np.float64)
+        if a.shape[-1:] != self.mean.shape:
+            raise ValueError(f"Scaler: expected {self.mean.shape[0]} columns, got shape {a.shape}")
+        return a
+
+    def transform(self, v: np.ndarray) -> np.ndarray:
+        """Standardises (T, n) or (n,) values."""
+        return (self._check(v) - self.mean) / self.std
+
+    def inverse(self, z: np.ndarray) -> np.ndarray:
+        """Undoes :meth:`transform`."""
+        return self._check(z) * self.std + self.mean
