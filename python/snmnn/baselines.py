@@ -154,8 +154,10 @@ class Physics:
     def rollout(self, log: Any, j0: int, j1: int, vel: np.ndarray | None = None) -> np.ndarray:
         """Dead reckoning over samples j0+1..j1 from the true state at j0.
 
-        Integrates p_{k+1} = p_k + v_k dt + a_k dt^2 / 2, v_{k+1} = v_k + a_k dt
-        with a_k from the attitude and rotor speeds of sample k.
+        Integrates with Heun's method (second order): the acceleration at
+        sample k uses that sample's attitude and rotor speeds and the current
+        velocity; a predictor step gives v_{k+1}, the acceleration is
+        re-evaluated there, and the two are averaged for v and p.
 
         Args:
             log: a FlightLog (pos, rpm, quat, t used). j0, j1: samples.
@@ -173,8 +175,11 @@ class Physics:
         out = np.empty((j1 - j0, 3))
         for i, k in enumerate(range(j0, j1)):
             dt = t[k + 1] - t[k]
-            a = self.acceleration(thrust[k], v)
-            p = p + v * dt + 0.5 * a * dt * dt
-            v = v + a * dt
+            a0 = self.acceleration(thrust[k], v)
+            v_pred = v + a0 * dt
+            a1 = self.acceleration(thrust[k + 1], v_pred)
+            v_new = v + 0.5 * (a0 + a1) * dt
+            p = p + 0.5 * (v + v_new) * dt
+            v = v_new
             out[i] = p
         return out
