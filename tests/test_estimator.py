@@ -7,7 +7,6 @@ import warnings
 
 import numpy as np
 import pytest
-
 import snmnn
 from snmnn import Estimator, FlightLog
 from snmnn.estimator import Stepper, Track

@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_estimator import synthetic_flight
-
 from snmnn import features as F
+from test_estimator import synthetic_flight
 
 
 def _quat_axis(axis: str, angle: np.ndarray) -> np.ndarray:
