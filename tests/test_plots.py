@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from snmnn import plots
 
 
@@ -44,7 +43,7 @@ def test_every_plot_writes_png_and_svg(tmp_path, track):
 
 
 def test_blank_and_drawn_differ(tmp_path, track):
-    t, truth, est = track
+    t, _, _ = track
     a, b = tmp_path / "a.png", tmp_path / "b.png"
     plots.plot_error(t, {"x": np.zeros_like(t)}, path=a)
     plots.plot_error(t, {"x": np.abs(np.sin(t))}, outages=[(2, 4)], path=b)

@@ -12,5 +12,5 @@ def test_core_stubs_match_runtime():
     if shutil.which(sys.executable) is None:
         pytest.skip("no python executable")
     res = subprocess.run([sys.executable, "-m", "mypy.stubtest", "snmnn._core"],
-                         capture_output=True, text=True, timeout=300)
+                         capture_output=True, text=True, timeout=300, check=False)
     assert res.returncode == 0, res.stdout + res.stderr
