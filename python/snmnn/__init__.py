@@ -6,6 +6,7 @@ from snmnn.estimator import Estimator
 from snmnn.logs import FlightLog, LogError, load_log, split_flights, write_tlog
 from snmnn.mnn import SNMNN
 from snmnn.sim import simulate
+from snmnn.sweep import sweep
 
 __all__ = [
     "SNMNN",
@@ -19,5 +20,6 @@ __all__ = [
     "load_log",
     "simulate",
     "split_flights",
+    "sweep",
     "write_tlog",
 ]

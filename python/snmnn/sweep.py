@@ -1,0 +1,187 @@
+"""Sweeps of the Lipschitz bound gamma (and seeds) on any executor.
+
+One training and evaluation per (gamma, seed) runs as one task on a
+:class:`concurrent.futures.Executor`: local processes by default, a thread
+pool (the Rust training releases the GIL, so threads scale too), or a Dask
+``distributed`` cluster through ``client.get_executor()``::
+
+    from distributed import Client
+    client = Client("scheduler-address:8786")
+    result = snmnn.sweep(train, test, gammas=[0.25, 0.5, 1, 2, 4, None],
+                         executor=client.get_executor())
+
+A task receives the flights by pickling (a FlightLog is a handful of numpy
+arrays; nothing is re-simulated or re-read on the workers) and returns its
+rows of the comparison table and the trained estimator.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from snmnn.estimator import Estimator
+from snmnn.evaluate import DEFAULT_WINDOWS, WARMUP_S, Comparison, Row, compare
+
+__all__ = ["SweepResult", "sweep", "sweep_name"]
+
+#: Keyword arguments of Estimator that pass through sweep().
+_ESTIMATOR_ARGS = {"hidden", "features", "target", "rate_hz", "norm", "output_memory", "lr",
+                   "lr_memory", "power_iterations"}
+
+
+def sweep_name(gamma: float | None, seed: int) -> str:
+    """The row name of one sweep point."""
+    return f"{'MNN' if gamma is None else f'SN-MNN (gamma={gamma:g})'} seed={seed}"
+
+
+@dataclass
+class SweepResult(Comparison):
+    """A :class:`Comparison` with one estimator row per (gamma, seed) and the
+    baselines once, plus what is needed to plot a metric against gamma.
+
+    Attributes:
+        gammas: the swept gammas (None = plain MNN). seeds: the seeds.
+    """
+
+    gammas: tuple[float | None, ...] = ()
+    seeds: tuple[int, ...] = ()
+    points: dict[str, tuple[float | None, int]] = field(default_factory=dict)
+
+    def metric(self, mode: str = "teacher", metric: str = "rmse_3d",
+               window: float | None = None) -> dict[int, list[float]]:
+        """seed -> the metric per gamma (in ``gammas`` order).
+
+        Args:
+            mode: "teacher", "free" or "fused". metric: a :class:`Row`
+                attribute ("rmse_3d", ...) or, with ``window``, one of
+                "end_error", "rmse", "drift_pct" of that window length.
+        """
+        out: dict[int, list[float]] = {}
+        for seed in self.seeds:
+            vals = []
+            for g in self.gammas:
+                try:
+                    r = self.row(sweep_name(g, seed), mode)
+                except KeyError:
+                    vals.append(math.nan)
+                    continue
+                if window is None:
+                    vals.append(float(getattr(r, metric)))
+                else:
+                    s = r.windows.get(float(window))
+                    vals.append(float(getattr(s, metric)) if s else math.nan)
+            out[seed] = vals
+        return out
+
+    def plot(self, path: str | os.PathLike[str] | None = None, *, modes: Sequence[str] = ("teacher", "free"),
+             window: float | None = None, metric: str | None = None) -> Any:
+        """RMSE (or a window metric) per gamma, one line per mode and seed.
+
+        Without ``window`` the whole-flight 3-D RMSE; with it, the mean end
+        error of that window length (or ``metric``). Returns the Figure.
+        """
+        from snmnn.plots import plot_gamma_sweep
+
+        series: dict[str, list[float]] = {}
+        for mode in modes:
+            m = metric or ("rmse_3d" if window is None else "end_error")
+            for seed, vals in self.metric(mode, m, window).items():
+                label = f"{mode}" + (f" {window:g} s" if window is not None else "")
+                series[label + (f" seed={seed}" if len(self.seeds) > 1 else "")] = vals
+        what = "3-D RMSE" if window is None else f"{window:g} s window {metric or 'end error'}"
+        return plot_gamma_sweep(list(self.gammas), series, title=f"{what} per gamma",
+                                ylabel=f"{what} (m)", path=path)
+
+
+def _one(train: list[Any], test: list[Any], gamma: float | None, seed: int,
+         est_kwargs: dict[str, Any], epochs: int, windows: tuple[float, ...], warmup_s: float,
+         fusion: Any) -> tuple[list[Row], Estimator, Comparison]:
+    """One sweep point (runs on a worker)."""
+    est = Estimator(gamma=gamma, seed=seed, **est_kwargs)
+    est.fit(train, epochs=epochs, progress=False)
+    name = sweep_name(gamma, seed)
+    comp = compare(train, test, estimators={name: est}, windows=windows, warmup_s=warmup_s,
+                   fusion=fusion, progress=False)
+    return comp.rows, est, comp
+
+
+def sweep(train: Sequence[Any], test: Sequence[Any], gammas: Sequence[float | None], *,
+          seeds: Sequence[int] = (0,), executor: cf.Executor | None = None, epochs: int = 50,
+          windows: Sequence[float] = DEFAULT_WINDOWS, warmup_s: float = WARMUP_S,
+          fusion: Any = False, progress: bool = True, **estimator_options: Any) -> SweepResult:
+    """Trains and evaluates one Estimator per (gamma, seed).
+
+    Args:
+        train, test: FlightLogs (split by flight).
+        gammas: Lipschitz bounds; None is the plain MNN.
+        seeds: network seeds (initialisation and shuffling).
+        executor: where the tasks run; default a process pool with one
+            worker per core (closed when done). Any
+            ``concurrent.futures.Executor`` works, e.g. a Dask client's
+            ``get_executor()`` or a ``ThreadPoolExecutor``.
+        epochs: training epochs per point.
+        windows, warmup_s: outage windows of the evaluation (SPEC §4).
+        fusion: passed to :func:`snmnn.evaluate.compare` (False: no EKF rows).
+        progress: a tqdm bar over finished points.
+        **estimator_options: Estimator arguments (hidden, features, target,
+            rate_hz, norm, lr, ...).
+
+    Returns:
+        A :class:`SweepResult` (a Comparison: the table of every point and the
+        baselines), with ``estimators`` holding every trained Estimator.
+    """
+    unknown = set(estimator_options) - _ESTIMATOR_ARGS
+    if unknown:
+        raise TypeError(f"sweep: unknown options {sorted(unknown)}; Estimator options are "
+                        f"{sorted(_ESTIMATOR_ARGS)}")
+    gammas = tuple(None if g is None else float(g) for g in gammas)
+    for g in gammas:
+        if g is not None and not (math.isfinite(g) and g > 0):
+            raise ValueError(f"gammas: every gamma must be positive and finite or None, got {g}")
+    seeds = tuple(int(s) for s in seeds)
+    if not gammas or not seeds:
+        raise ValueError("sweep: need at least one gamma and one seed")
+    train, test = list(train), list(test)
+    if not train or not test:
+        raise ValueError(f"sweep: need training and test flights, got {len(train)} and {len(test)}")
+    points = [(g, s) for g in gammas for s in seeds]
+    own = executor is None
+    if own:
+        workers = min(len(points), os.cpu_count() or 1)
+        executor = cf.ProcessPoolExecutor(max_workers=workers)
+    assert executor is not None
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(points), desc="sweep", unit="point")
+    try:
+        futures = {executor.submit(_one, train, test, g, s, dict(estimator_options), int(epochs),
+                                   tuple(float(w) for w in windows), float(warmup_s), fusion): (g, s)
+                   for g, s in points}
+        results: dict[tuple[float | None, int], tuple[list[Row], Estimator, Comparison]] = {}
+        for fut in cf.as_completed(futures):
+            results[futures[fut]] = fut.result()
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+        if own:
+            executor.shutdown(wait=True)
+    first = results[points[0]][2]
+    names = {sweep_name(g, s) for g, s in points}
+    est_rows = [r for p in points for r in results[p][0] if r.name in names]
+    base_rows = [r for r in first.rows if r.name not in names]
+    order = {"teacher": 0, "free": 1, "fused": 2}
+    rows = sorted(est_rows + base_rows, key=lambda r: order.get(r.mode, 3))
+    return SweepResult(rows=rows, windows=first.windows, n_test_flights=first.n_test_flights,
+                       rate_hz=first.rate_hz, warmup_s=first.warmup_s, physics=first.physics,
+                       estimators={sweep_name(g, s): results[(g, s)][1] for g, s in points},
+                       gammas=gammas, seeds=seeds,
+                       points={sweep_name(g, s): (g, s) for g, s in points})
