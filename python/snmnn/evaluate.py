@@ -436,7 +436,7 @@ def _name_estimators(estimators: Mapping[str, Estimator] | Sequence[Estimator]) 
     return named
 
 
-def _evaluate_flight(log: Any, rate: float, named: dict[str, Estimator], physics: Physics,
+def _evaluate_flight(log: Any, rate: float, named: dict[str, Estimator], physics: Physics | None,
                      windows: tuple[float, ...], warmup_s: float, fuse: FusionFn | None,
                      acc: dict[tuple[str, str], _Acc]) -> None:
     """Adds one test flight's errors to every row's accumulator."""
@@ -465,9 +465,10 @@ def _evaluate_flight(log: Any, rate: float, named: dict[str, Estimator], physics
     key = ("constant-velocity extrapolation", "free")
     acc[key].add(cv_extrapolation(t, y, vel, 0, n - 1), y[1:])
     add_windows(key, lambda j0, j1: cv_extrapolation(t, y, vel, j0, j1))
-    key = ("physics dead reckoning", "free")
-    acc[key].add(physics.rollout(res, 0, n - 1, vel), y[1:])
-    add_windows(key, lambda j0, j1: physics.rollout(res, j0, j1, vel))
+    if physics is not None:
+        key = ("physics dead reckoning", "free")
+        acc[key].add(physics.rollout(res, 0, n - 1, vel), y[1:])
+        add_windows(key, lambda j0, j1: physics.rollout(res, j0, j1, vel))
 
     if fuse is not None:
         sources: list[tuple[str, Any, Any]] = [(nm, e, e) for nm, e in named.items()]
@@ -524,8 +525,8 @@ def compare(train: Sequence[Any], test: Sequence[Any], *,
         A :class:`Comparison`.
     """
     train, test = list(train), list(test)
-    if not train or not test:
-        raise ValueError(f"compare: need training and test flights, got {len(train)} and {len(test)}")
+    if not test:
+        raise ValueError("compare: need at least one test flight, got none")
     windows = tuple(float(w) for w in windows)
     if estimators is None:
         ests = [Estimator(gamma=g, **estimator_options) for g in gammas]
@@ -535,8 +536,10 @@ def compare(train: Sequence[Any], test: Sequence[Any], *,
             raise TypeError(f"compare: estimator options {sorted(estimator_options)} are only "
                             "used with gammas, not with estimators=")
         named = _name_estimators(estimators)
-    for e in named.values():
+    for name, e in named.items():
         if not e.fitted:
+            if not train:
+                raise ValueError(f"compare: {name} is not fitted and no training flights were given")
             e.fit(train, epochs=epochs, progress=progress)
     rates = {e.rate_hz for e in named.values()}
     if len(rates) > 1:
@@ -554,7 +557,9 @@ def compare(train: Sequence[Any], test: Sequence[Any], *,
     else:
         raise TypeError(f"fusion: expected a callable, None or False, got {type(fusion).__name__}")
 
-    physics = Physics.fit([prepare_log(log, rate) for log in train])
+    # the physics baseline is fitted on the training flights; without them
+    # (evaluating saved models only) its row is left out
+    physics = Physics.fit([prepare_log(log, rate) for log in train]) if train else None
 
     keys: list[tuple[str, str]] = []
     for name in named:
@@ -562,8 +567,9 @@ def compare(train: Sequence[Any], test: Sequence[Any], *,
     keys += [("persistence", "teacher"), ("constant velocity", "teacher")]
     for name in named:
         keys.append((name, "free"))
-    keys += [("hold", "free"), ("constant-velocity extrapolation", "free"),
-             ("physics dead reckoning", "free")]
+    keys += [("hold", "free"), ("constant-velocity extrapolation", "free")]
+    if physics is not None:
+        keys.append(("physics dead reckoning", "free"))
     if fuse is not None:
         for name in named:
             keys.append((name, "fused"))

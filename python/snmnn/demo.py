@@ -1,0 +1,181 @@
+"""The main job: the paper's experiment on simulated flights (``snmnn demo``).
+
+Simulates the paper's kind of data set (random manual-style flights plus
+autonomous squares and circles, a 1.1 kg 250-size quadrotor in mild wind),
+splits it 3:2 by flight, trains the SN-MNN (gamma = 1) and the plain MNN,
+evaluates both against the baselines of SPEC §4 in teacher, free and fused
+modes, and writes the table (Markdown, CSV, JSON) and the figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from snmnn.estimator import Estimator
+from snmnn.evaluate import Comparison, compare
+from snmnn.logs import FlightLog, split_flights
+from snmnn.sim import simulate
+
+__all__ = ["DemoConfig", "DemoResult", "demo_flights", "run_demo"]
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """What the demo flies and trains.
+
+    Attributes:
+        patterns: one simulated flight per entry.
+        duration_s: length of each flight, s.
+        epochs: training epochs of both networks.
+        hidden: hidden layer widths.
+        windows: outage window lengths, s.
+        seed: seed of the flights, the split and the networks.
+        fusion: evaluate the fused (EKF) rows too.
+    """
+
+    patterns: tuple[str, ...] = ("random",) * 6 + ("square", "square", "circle", "circle")
+    duration_s: float = 90.0
+    epochs: int = 50
+    hidden: tuple[int, ...] = (100,)
+    windows: tuple[float, ...] = (2.0, 10.0, 30.0, 60.0)
+    seed: int = 0
+    fusion: bool = True
+
+    @classmethod
+    def quick(cls) -> DemoConfig:
+        """A small run for a first look and for tests (well under 30 s)."""
+        return cls(patterns=("random", "random", "random", "square", "circle"), duration_s=40.0,
+                   epochs=5, hidden=(32,), windows=(2.0, 10.0, 30.0))
+
+
+@dataclass
+class DemoResult:
+    """What :func:`run_demo` produced.
+
+    Attributes:
+        comparison: the evaluation table. sn, mnn: the trained estimators.
+        files: name -> path of every file written. seconds: wall time per stage.
+    """
+
+    comparison: Comparison
+    sn: Estimator
+    mnn: Estimator
+    train: list[FlightLog]
+    test: list[FlightLog]
+    files: dict[str, Path] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def demo_flights(config: DemoConfig) -> list[FlightLog]:
+    """The simulated flights of the demo (deterministic for a config)."""
+    return [simulate(p, config.duration_s, seed=config.seed * 1000 + i)
+            for i, p in enumerate(config.patterns)]
+
+
+def _figures(res: DemoResult, out: Path, config: DemoConfig) -> None:
+    from snmnn import plots
+
+    res.files["loss"] = out / "loss.png"
+    plots.plot_loss({"SN-MNN (gamma=1)": res.sn.history, "MNN (no normalisation)": res.mnn.history},
+                    title="Training loss with and without spectral normalisation",
+                    path=res.files["loss"])
+    log = res.test[0]
+    name = log.meta.get("pattern", "test flight")
+    sn_t, mnn_t = res.sn.predict(log, mode="teacher"), res.mnn.predict(log, mode="teacher")
+    tracks = {"SN-MNN (teacher)": sn_t.pos, "MNN (teacher)": mnn_t.pos}
+    # one GPS outage in the middle of the flight, as long as the longest window that fits
+    t = sn_t.t
+    span = t[-1] - t[0]
+    length = max([w for w in config.windows if w <= 0.6 * span], default=0.3 * span)
+    t0 = float(t[0] + 0.5 * (span - length))
+    t1 = t0 + length
+    sn_f = res.sn.predict(log, mode="free", outage_start=t0)
+    mnn_f = res.mnn.predict(log, mode="free", outage_start=t0)
+    inside = (sn_f.t > t0) & (sn_f.t <= t1)
+    errors = {"SN-MNN (free)": np.where(inside, sn_f.error, np.nan),
+              "MNN (free)": np.where(inside, mnn_f.error, np.nan)}
+    if config.fusion:
+        from snmnn.fusion import replay
+
+        fused = replay(log, res.sn, outage=(t0, t1))
+        none = replay(log, "gps", outage=(t0, t1))
+        tracks["SN-MNN + EKF (outage)"] = fused.pos
+        for label, r in (("SN-MNN + EKF", fused), ("EKF IMU+baro", none)):
+            e = np.linalg.norm(r.error(), axis=1)
+            errors[label] = np.interp(t, r.t, e)
+    res.files["trajectory"] = out / "trajectory.png"
+    plots.plot_trajectory(sn_t.truth, tracks, title=f"Test flight ({name})",
+                          path=res.files["trajectory"])
+    res.files["error"] = out / "error.png"
+    plots.plot_error(t, errors, outages=[(t0, t1)],
+                     title=f"Position error during a {length:g} s GPS outage ({name})",
+                     path=res.files["error"])
+
+
+def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
+             config: DemoConfig | None = None, progress: bool = True,
+             figures: bool = True) -> DemoResult:
+    """Runs the demo and writes its files to ``out``.
+
+    Args:
+        out: output folder (created).
+        quick: use :meth:`DemoConfig.quick` (ignored when ``config`` is given).
+        config: what to fly and train.
+        progress: tqdm bars.
+        figures: write the PNG figures.
+
+    Returns:
+        A :class:`DemoResult`; ``files`` has table.md, table.csv, results.json
+        and the figures.
+    """
+    cfg = config or (DemoConfig.quick() if quick else DemoConfig())
+    outdir = Path(out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    seconds: dict[str, float] = {}
+    tic = time.perf_counter()
+    logs = demo_flights(cfg)
+    train, test = split_flights(logs, ratio=(3, 2), seed=cfg.seed)
+    seconds["simulate"] = time.perf_counter() - tic
+
+    tic = time.perf_counter()
+    sn = Estimator(gamma=1.0, hidden=list(cfg.hidden), seed=cfg.seed)
+    mnn = Estimator(gamma=None, hidden=list(cfg.hidden), seed=cfg.seed)
+    for est in (sn, mnn):
+        est.fit(train, epochs=cfg.epochs, progress=progress)
+    seconds["train"] = time.perf_counter() - tic
+
+    tic = time.perf_counter()
+    comp = compare(train, test, estimators={"SN-MNN": sn, "MNN": mnn}, windows=cfg.windows,
+                   fusion=None if cfg.fusion else False, progress=progress)
+    seconds["evaluate"] = time.perf_counter() - tic
+
+    res = DemoResult(comparison=comp, sn=sn, mnn=mnn, train=list(train), test=list(test))
+    res.files["table.md"] = outdir / "table.md"
+    res.files["table.md"].write_text(comp.to_markdown(), encoding="utf-8")
+    res.files["table.csv"] = outdir / "table.csv"
+    comp.to_csv(res.files["table.csv"])
+    if figures:
+        tic = time.perf_counter()
+        _figures(res, outdir, cfg)
+        seconds["figures"] = time.perf_counter() - tic
+    res.seconds = seconds
+    summary: dict[str, Any] = {
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()},
+        "flights": {"train": [lg.meta.get("pattern") for lg in train],
+                    "test": [lg.meta.get("pattern") for lg in test]},
+        "rows": [{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                  for k, v in rec.items()} for rec in comp.records()],
+        "seconds": seconds,
+        "lipschitz_bound": {"SN-MNN": sn.net.lipschitz_bound(), "MNN": mnn.net.lipschitz_bound()},
+    }
+    res.files["results.json"] = outdir / "results.json"
+    res.files["results.json"].write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return res
