@@ -1,8 +1,8 @@
 """snmnn: spectrally normalised memory neuron networks for GPS-denied multirotors."""
 
-from snmnn import geodesy
+from snmnn import fusion, geodesy
 from snmnn._core import TrainingError, __version__
 from snmnn.logs import FlightLog, LogError
 from snmnn.mnn import SNMNN
 
-__all__ = ["SNMNN", "FlightLog", "LogError", "TrainingError", "__version__", "geodesy"]
+__all__ = ["SNMNN", "FlightLog", "LogError", "TrainingError", "__version__", "fusion", "geodesy"]

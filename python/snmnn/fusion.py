@@ -1,0 +1,729 @@
+"""Replay a flight log through an EKF fusing IMU, barometer and a GPS-like fix (SPEC §8).
+
+:func:`replay` runs filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter`
+over a :class:`snmnn.FlightLog` and returns a :class:`FusionResult`: the fused
+track, its covariance and its errors against the log's ground truth.
+
+State (9): position ``p`` (ENU, m), velocity ``v`` (ENU, m/s) and accelerometer
+bias ``b`` (body FLU, m/s^2).
+
+Prediction (IMU-driven, strapdown with the log's attitude). With ``f`` the
+measured specific force (body, m/s^2, +9.81 on z at rest), ``R`` the attitude
+(body FLU -> world ENU) of the log at the start of the step, ``g = 9.80665``
+m/s^2 and step ``dt``::
+
+    a  = R (f - b) - g e_z                  (world acceleration, gravity removed)
+    p' = p + v dt + a dt^2 / 2
+    v' = v + a dt
+    b' = b                                  (random walk)
+
+This is linear in the state, so the EKF's Jacobian ``F`` is exact:
+``F = [[I, dt I, -dt^2/2 R], [0, I, -dt R], [0, 0, I]]``, with the control
+input ``u = R f - g e_z`` entering through ``B = [dt^2/2 I; dt I; 0]``. The
+filter's ``F``, ``B`` and ``Q`` are set in place each step and filterpy's
+``predict(u)`` propagates ``x`` and ``P``. The attitude is taken as known (it
+is the log's, i.e. the flight controller's own estimate): attitude error is
+not modelled. Process noise: white accelerometer noise of density
+``acc_noise`` (continuous-time, so ``Q_vv = acc_noise^2 dt I``,
+``Q_pv = acc_noise^2 dt^2/2 I``, ``Q_pp = acc_noise^2 dt^3/3 I``) and a bias
+random walk (``Q_bb = acc_bias_rw^2 dt I``).
+
+Updates (filterpy ``update(z, HJacobian, Hx, R=...)``):
+
+* barometer: ``z = baro_alt - offset`` against ``p_z``. The barometer's
+  constant offset is removed at the start: the median of ``baro_alt - p_z``
+  over the first ``baro_align_s`` seconds, with ``p_z`` the ground truth (as a
+  flight controller aligns its baro to its height reference while the position
+  is known). A log without a barometer (the Crazyflie logs) is replayed
+  without one, with a warning.
+* position fix: a geodetic fix ``(lat, lon, h)`` turned into local metres by
+  the chosen ``projection``: ``"wgs84"`` (exact ellipsoidal ENU,
+  :func:`snmnn.geodesy.geodetic_to_enu`) or ``"px4"`` (PX4's spherical
+  azimuthal-equidistant :func:`snmnn.geodesy.map_project` for north/east plus
+  the height difference ``h - h0`` for up, which is what EKF2 does). Fixes are
+  always *produced* from local metres by the exact WGS-84
+  :func:`snmnn.geodesy.enu_to_geodetic` (the paper's Eq. ecef_geo), so
+  ``"px4"`` carries the sphere/ellipsoid mismatch of SPEC §5 (about 5 mm per
+  metre from the origin at 13 deg N); ``"wgs84"`` round-trips to well below a
+  millimetre.
+
+Fix latency: a fix measured at ``t_j`` is fused at the first filter step
+``t_k >= t_j + fix_latency_s``, with the measurement model moved back by
+constant velocity, ``h(x) = p - (t_k - t_j) v`` (``H = [I, -(t_k - t_j) I, 0]``).
+
+Sources:
+
+* ``"gps"``: the log's own ``gps_lla``. A new fix is fused whenever the
+  stream's value changes (a fix held over several samples by a loader is
+  fused once). When the log has no ``gps_lla`` (the Crazyflie logs: indoor
+  mocap) the fix is made from ``pos`` (the mocap/RTK truth) plus white noise
+  of the ``FusionNoise`` GPS standard deviations (seeded by
+  ``FusionNoise.seed``) through ``enu_to_geodetic`` about the origin. Within
+  ``outage`` no fix is fused.
+* an ``Estimator`` (SN-MNN or plain MNN; any object with a
+  ``stepper(log)`` method): the ``fused`` mode of SPEC §4. The filter runs on
+  the estimator's clock (``stepper.t``). ``stepper.reset()`` is called once,
+  then ``stepper.step(k, prev_pos)`` for every ``k = 1 .. M-1`` in order.
+  Outside the outage the previous position fed to the network is the true one
+  (teacher-forced warm-up while GPS is there) and the filter fuses the real
+  GPS fix; inside it the previous position is the filter's last fused
+  position and the network's output, turned into a geodetic fix and back
+  through the projection, is the position measurement (noise
+  ``net_fix_h``/``net_fix_v``). ``outage=None`` means the network replaces
+  GPS over the whole flight.
+* ``None``: IMU + barometer only, never a fix (dead reckoning).
+
+Initial state: position from the ground truth at the first sample, velocity
+from the log's ``vel`` if present, else a least-squares slope of the ground
+truth over the first 0.2 s; bias zero. Initial standard deviations from
+``FusionNoise``. A log without ``acc`` raises ``ValueError``: there is no
+process model without the IMU (no constant-velocity fallback).
+
+Differences from PX4 EKF2 (the filter the paper replays through, PX4-ECL):
+
+* EKF2 has 24 states (quaternion, velocity, position, gyro bias, accelerometer
+  bias, earth and body magnetic field, wind); this filter has 9. It does not
+  estimate attitude or gyro bias (it uses the log's attitude, so attitude
+  errors are not in its covariance), magnetic field or wind.
+* EKF2 fuses on a delayed time horizon (measurements at their timestamps,
+  buffered, e.g. ``EKF2_GPS_DELAY`` 110 ms) and an output predictor brings the
+  state to the present; this filter fuses a late fix at its arrival with the
+  constant-velocity correction above.
+* EKF2 fuses GPS velocity as well as position, and a barometer with its own
+  offset and bias handling (and ground-effect compensation); here only GPS
+  position and a baro altitude with its offset removed once at the start.
+* EKF2 gates every measurement on its innovation (``EKF2_GPS_P_GATE`` and
+  ``EKF2_BARO_GATE``, 5 standard deviations by default) and resets the
+  position to GPS after the fix has been rejected for a timeout. Here the gate
+  is optional (``FusionNoise.fix_gate``/``baro_gate``, off by default: a
+  filter that has dead-reckoned through a long outage would otherwise reject
+  the returning fix forever, as there is no reset); rejected fixes are
+  counted in the result.
+* EKF2 takes the measurement noise of a fix from the receiver's reported
+  accuracy (bounded below by ``EKF2_GPS_P_NOISE``); here it is fixed per
+  source. GPS error is modelled white; real GPS error is correlated in time.
+* EKF2 propagates the covariance with a 24-state symbolic Jacobian at about
+  100 Hz; here ``F`` is exact for this linear model and the filter runs at the
+  log's (or ``rate_hz``'s, or the estimator's) rate.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, fields
+from typing import Any, Literal, Protocol, runtime_checkable
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from numpy.typing import NDArray
+
+from snmnn import geodesy
+from snmnn.logs import FlightLog
+
+__all__ = [
+    "DEFAULT_ORIGIN",
+    "GRAVITY",
+    "PROJECTIONS",
+    "FusionNoise",
+    "FusionResult",
+    "Stepper",
+    "fix_from_local",
+    "local_from_fix",
+    "replay",
+]
+
+#: Standard gravity, m/s^2.
+GRAVITY = 9.80665
+#: Origin (lat deg, lon deg, h m) used when neither the log nor the caller gives one.
+DEFAULT_ORIGIN: tuple[float, float, float] = (13.0219, 77.5671, 920.0)
+#: Projections a geodetic fix can be turned into local metres with.
+PROJECTIONS = ("wgs84", "px4")
+
+Projection = Literal["wgs84", "px4"]
+Array = NDArray[np.float64]
+
+
+@runtime_checkable
+class Stepper(Protocol):
+    """What an estimator's ``stepper(log)`` returns (closed-loop, one sample at a time).
+
+    Attributes:
+        t: (M,) seconds, the log resampled to the estimator's rate.
+        truth: (M, 3) ground-truth position on that clock, ENU metres.
+    """
+
+    t: Array
+    truth: Array
+
+    def reset(self) -> None:
+        """Clear the network's memory (start of a flight)."""
+
+    def step(self, k: int, prev_pos: Array) -> Array:
+        """(3,) predicted ENU position (m) at sample ``k`` given the previous position."""
+
+
+@dataclass(frozen=True)
+class FusionNoise:
+    """Noise model and initial uncertainty of the EKF (all standard deviations).
+
+    Defaults suit a small multirotor with a flight-controller MEMS IMU (e.g. a
+    Pixhawk 4's ICM-20689/BMI055), a MEMS barometer and a u-blox class GNSS
+    receiver.
+
+    Attributes:
+        acc_noise: accelerometer white-noise density, m/s^2/sqrt(Hz). 0.035 is
+            PX4 EKF2's ``EKF2_ACC_NOISE`` (0.35 m/s^2 per sample at its 100 Hz
+            prediction rate): sensor noise plus propeller vibration, far above
+            the datasheet density (~0.002).
+        acc_bias_rw: accelerometer bias random walk, m/s^2/sqrt(s).
+        baro: barometer altitude noise, m (sensor noise ~0.1 m plus prop wash;
+            EKF2's default ``EKF2_BARO_NOISE`` of 3.5 m is far more cautious).
+        gps_h: horizontal GPS position noise, m (``EKF2_GPS_P_NOISE`` 0.5 m).
+        gps_v: vertical GPS position noise, m.
+        net_fix_h: horizontal noise of the network's fix, m (SPEC §3: a few cm
+            one-step; larger, 0.1 m, because in closed loop it compounds).
+        net_fix_v: vertical noise of the network's fix, m.
+        pos0: initial position standard deviation, m.
+        vel0: initial velocity standard deviation, m/s.
+        bias0: initial accelerometer-bias standard deviation, m/s^2 (a
+            calibrated MEMS accelerometer keeps ~10 mg of offset).
+        fix_gate: innovation gate for position fixes in standard deviations of
+            the innovation (EKF2 uses 5), or None for no gating.
+        baro_gate: the same for the barometer, or None.
+        baro_align_s: seconds at the start over which the baro offset is estimated.
+        seed: seed of the noise added to a fix made from ground truth.
+    """
+
+    acc_noise: float = 0.035
+    acc_bias_rw: float = 1e-3
+    baro: float = 0.5
+    gps_h: float = 0.5
+    gps_v: float = 1.0
+    net_fix_h: float = 0.1
+    net_fix_v: float = 0.1
+    pos0: float = 0.1
+    vel0: float = 0.3
+    bias0: float = 0.1
+    fix_gate: float | None = None
+    baro_gate: float | None = None
+    baro_align_s: float = 0.5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "seed":
+                if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
+                    raise TypeError(f"FusionNoise.seed: expected an int, got {value!r}")
+                continue
+            if value is None and f.name in ("fix_gate", "baro_gate"):
+                continue
+            if not isinstance(value, (int, float, np.floating, np.integer)) or isinstance(value, bool):
+                raise TypeError(f"FusionNoise.{f.name}: expected a number, got {value!r}")
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"FusionNoise.{f.name}: must be positive and finite, got {value!r}")
+
+
+@dataclass(eq=False)
+class FusionResult:
+    """A fused track on the filter's clock, with the ground truth beside it.
+
+    Attributes:
+        t: (M,) seconds (log time).
+        pos: (M, 3) fused position, ENU metres (posterior at each sample).
+        vel: (M, 3) fused velocity, ENU m/s.
+        bias: (M, 3) estimated accelerometer bias, body FLU m/s^2.
+        cov: (M, 9) diagonal of the state covariance: position m^2, velocity
+            (m/s)^2, bias (m/s^2)^2.
+        truth: (M, 3) ground-truth position, ENU metres.
+        source: "gps", "none", or the estimator's name.
+        outage: (t0, t1) seconds of GPS denial, or None.
+        projection: "wgs84" or "px4".
+        streams_used: which of "imu", "baro", "fix" ran.
+        warnings: the warning messages issued during the replay.
+        fix_fused: (M,) bool, a fix was fused at this sample.
+        fix_rejected: (M,) bool, a fix arrived here and was rejected by the gate.
+    """
+
+    t: Array
+    pos: Array
+    vel: Array
+    bias: Array
+    cov: Array
+    truth: Array
+    source: str
+    outage: tuple[float, float] | None
+    projection: str
+    streams_used: tuple[str, ...]
+    warnings: tuple[str, ...]
+    fix_fused: NDArray[np.bool_]
+    fix_rejected: NDArray[np.bool_]
+
+    @property
+    def std(self) -> Array:
+        """(M, 9) standard deviations (square root of ``cov``)."""
+        return np.sqrt(self.cov)
+
+    def error(self) -> Array:
+        """(M, 3) position error ``pos - truth``, ENU metres."""
+        return self.pos - self.truth
+
+    def _mask(self, window: tuple[float, float] | str | None) -> NDArray[np.bool_]:
+        if window is None:
+            return np.ones(self.t.shape, dtype=bool)
+        if isinstance(window, str):
+            if window != "outage":
+                raise ValueError(f"window: expected None, 'outage' or (t0, t1), got {window!r}")
+            if self.outage is None:
+                raise ValueError("window='outage': this replay had no outage")
+            window = self.outage
+        t0, t1 = _check_window(window, "window")
+        mask = (self.t >= t0) & (self.t <= t1)
+        if not mask.any():
+            raise ValueError(f"window {window!r}: no sample of the track falls inside it")
+        return mask
+
+    def rmse(self, window: tuple[float, float] | str | None = None) -> float:
+        """3-D position RMSE, metres: sqrt(mean_k ||pos_k - truth_k||^2).
+
+        Args:
+            window: None (whole track), "outage", or (t0, t1) seconds.
+        """
+        e = self.error()[self._mask(window)]
+        return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+
+    def rmse_axes(self, window: tuple[float, float] | str | None = None) -> Array:
+        """(3,) per-axis (east, north, up) position RMSE, metres."""
+        e = self.error()[self._mask(window)]
+        return np.sqrt(np.mean(e * e, axis=0))
+
+    def metrics(self) -> dict[str, Any]:
+        """Summary figures: RMSE (3-D, per axis, in the outage), the error at the
+        outage's end, the largest error, and fix counts. Metres throughout."""
+        err = np.linalg.norm(self.error(), axis=1)
+        out: dict[str, Any] = {
+            "source": self.source,
+            "projection": self.projection,
+            "rmse": self.rmse(),
+            "rmse_axes": self.rmse_axes().tolist(),
+            "max_error": float(err.max()),
+            "final_error": float(err[-1]),
+            "fixes_fused": int(self.fix_fused.sum()),
+            "fixes_rejected": int(self.fix_rejected.sum()),
+            "streams_used": list(self.streams_used),
+        }
+        if self.outage is not None:
+            mask = (self.t >= self.outage[0]) & (self.t <= self.outage[1])
+            if mask.any():
+                out["rmse_outage"] = self.rmse("outage")
+                out["outage_end_error"] = float(err[np.flatnonzero(mask)[-1]])
+        return out
+
+
+# ---------------------------------------------------------------- conversions
+
+
+def fix_from_local(enu: Array, origin: tuple[float, float, float]) -> Array:
+    """Local ENU metres to a geodetic fix with the exact WGS-84 conversion.
+
+    Args:
+        enu: (N, 3) or (3,) ENU metres about ``origin``.
+        origin: (lat0 deg, lon0 deg, h0 m).
+
+    Returns:
+        (N, 3) or (3,) ``[lat deg, lon deg, h m]``.
+    """
+    return geodesy.enu_to_geodetic(enu, *origin)
+
+
+def local_from_fix(
+    lla: Array, origin: tuple[float, float, float], projection: Projection = "wgs84"
+) -> Array:
+    """A geodetic fix to local ENU metres with the chosen projection.
+
+    Args:
+        lla: (N, 3) or (3,) ``[lat deg, lon deg, h m]``.
+        origin: (lat0 deg, lon0 deg, h0 m).
+        projection: "wgs84" (exact ellipsoidal ENU) or "px4" (PX4's spherical
+            map projection for north/east, ``h - h0`` for up, as EKF2).
+
+    Returns:
+        (N, 3) or (3,) ENU metres.
+
+    Raises:
+        ValueError: unknown projection.
+    """
+    if projection == "wgs84":
+        return geodesy.geodetic_to_enu(lla, *origin)
+    if projection == "px4":
+        arr = np.asarray(lla, dtype=np.float64)
+        one = arr.ndim == 1
+        arr2 = np.atleast_2d(arr)
+        ne = np.atleast_2d(geodesy.map_project(arr2[:, :2], origin[0], origin[1]))
+        out = np.column_stack([ne[:, 1], ne[:, 0], arr2[:, 2] - origin[2]])
+        return out[0] if one else out
+    raise ValueError(f"projection: expected one of {PROJECTIONS}, got {projection!r}")
+
+
+def _rotations(quat: Array) -> Array:
+    """(N, 3, 3) rotation matrices body -> world from (N, 4) unit quaternions (w, x, y, z)."""
+    w, x, y, z = quat.T
+    r = np.empty((quat.shape[0], 3, 3))
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - w * z)
+    r[:, 0, 2] = 2 * (x * z + w * y)
+    r[:, 1, 0] = 2 * (x * y + w * z)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - w * x)
+    r[:, 2, 0] = 2 * (x * z - w * y)
+    r[:, 2, 1] = 2 * (y * z + w * x)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+def _interp(t_new: Array, t: Array, arr: Array) -> Array:
+    if arr.ndim == 1:
+        return np.interp(t_new, t, arr)
+    return np.column_stack([np.interp(t_new, t, arr[:, i]) for i in range(arr.shape[1])])
+
+
+def _check_window(window: Any, name: str) -> tuple[float, float]:
+    try:
+        t0, t1 = (float(v) for v in window)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected (t0, t1) seconds, got {window!r}") from None
+    if not (math.isfinite(t0) and math.isfinite(t1)):
+        raise ValueError(f"{name}: (t0, t1) must be finite seconds, got {window!r}")
+    if t1 <= t0:
+        raise ValueError(f"{name}: t1 must be after t0, got t0={t0!r}, t1={t1!r}")
+    return t0, t1
+
+
+# -------------------------------------------------------------------- replay
+
+
+def replay(
+    log: FlightLog,
+    source: Any,
+    *,
+    outage: tuple[float, float] | None = None,
+    projection: Projection = "wgs84",
+    rate_hz: float | None = None,
+    noise: FusionNoise | None = None,
+    fix_latency_s: float = 0.0,
+    origin: tuple[float, float, float] | None = None,
+) -> FusionResult:
+    """Replay a flight through the EKF (see the module documentation for the model).
+
+    Args:
+        log: the flight. Needs ``acc`` (the IMU drives the prediction); uses
+            ``baro_alt`` and ``gps_lla`` if present.
+        source: the position fix: ``"gps"`` (the log's fix, or one made from
+            its ground truth), ``None`` (no fix: IMU + baro), or an estimator
+            (an object with ``stepper(log)``; closed loop, SPEC §4 ``fused``).
+        outage: (t0, t1) seconds of log time without the real GPS, or None.
+            For ``"gps"`` no fix is fused in the window; for an estimator the
+            network's fix replaces GPS in it (None: the whole flight).
+        projection: how a geodetic fix becomes local metres, "wgs84" or "px4".
+        rate_hz: filter rate for ``"gps"``/``None`` (the log is interpolated
+            onto a uniform clock; None keeps the log's clock). An estimator
+            sets the clock itself: give None or its rate.
+        noise: noise model; None for the defaults of :class:`FusionNoise`.
+        fix_latency_s: delay between a fix's measurement and its fusion, s.
+        origin: (lat0 deg, lon0 deg, h0 m) of the log's ENU frame; None takes
+            the log's, else :data:`DEFAULT_ORIGIN`.
+
+    Returns:
+        The fused track and its errors.
+
+    Raises:
+        ValueError: unknown source string or projection, an outage with
+            ``t1 <= t0``, a log without ``acc``, a bad rate, latency or origin,
+            or an estimator returning a non-finite or wrongly shaped position.
+        TypeError: a source that is neither a string, None nor an estimator;
+            ``noise`` not a :class:`FusionNoise`.
+    """
+    if not isinstance(log, FlightLog):
+        raise TypeError(f"log: expected a snmnn.FlightLog, got {type(log).__name__}")
+    noise = FusionNoise() if noise is None else noise
+    if not isinstance(noise, FusionNoise):
+        raise TypeError(f"noise: expected a FusionNoise, got {type(noise).__name__}")
+    if projection not in PROJECTIONS:
+        raise ValueError(f"projection: expected one of {PROJECTIONS}, got {projection!r}")
+    if isinstance(source, str):
+        if source != "gps":
+            raise ValueError(f"source: expected 'gps', None or an Estimator, got {source!r}")
+        estimator = None
+        source_name = "gps"
+    elif source is None:
+        estimator = None
+        source_name = "none"
+    elif callable(getattr(source, "stepper", None)):
+        estimator = source
+        source_name = str(getattr(source, "name", None) or type(source).__name__)
+    else:
+        raise TypeError(
+            f"source: expected 'gps', None or an Estimator (with .stepper(log)), "
+            f"got {type(source).__name__}"
+        )
+    win = None if outage is None else _check_window(outage, "outage")
+    if not (isinstance(fix_latency_s, (int, float)) and math.isfinite(fix_latency_s)
+            and fix_latency_s >= 0):
+        raise ValueError(f"fix_latency_s: expected finite seconds >= 0, got {fix_latency_s!r}")
+    if rate_hz is not None and not (
+        isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0
+    ):
+        raise ValueError(f"rate_hz: expected a positive finite rate in Hz or None, got {rate_hz!r}")
+    where = f"{log.meta['source']}: " if log.meta.get("source") else ""
+    if log.acc is None:
+        raise ValueError(
+            f"{where}acc: the log has no accelerometer stream; the EKF's prediction needs the IMU"
+        )
+    if origin is None:
+        origin = log.origin if log.origin is not None else DEFAULT_ORIGIN
+    try:
+        origin = tuple(float(v) for v in origin)  # type: ignore[assignment]
+    except (TypeError, ValueError):
+        raise ValueError(f"origin: expected (lat0 deg, lon0 deg, h0 m), got {origin!r}") from None
+    if len(origin) != 3 or not all(math.isfinite(v) for v in origin) or abs(origin[0]) > 90:
+        raise ValueError(f"origin: expected (lat0 deg, lon0 deg, h0 m), got {origin!r}")
+
+    issued: list[str] = []
+
+    def warn(msg: str) -> None:
+        issued.append(msg)
+        warnings.warn(msg, stacklevel=3)
+
+    # --- the filter's clock and the streams on it
+    stepper = None
+    if estimator is not None:
+        stepper = estimator.stepper(log)
+        t = np.asarray(stepper.t, dtype=np.float64)
+        truth = np.asarray(stepper.truth, dtype=np.float64)
+        if t.ndim != 1 or t.shape[0] < 2 or truth.shape != (t.shape[0], 3):
+            raise ValueError(
+                f"source: the stepper's t must be (M,) and truth (M, 3); got {t.shape}, {truth.shape}"
+            )
+        if rate_hz is not None:
+            own = (t.shape[0] - 1) / (t[-1] - t[0])
+            if abs(own - rate_hz) > 1e-6 * own:
+                raise ValueError(
+                    f"rate_hz: the estimator runs at {own:g} Hz and sets the filter's clock; "
+                    f"got rate_hz={rate_hz!r} (give None)"
+                )
+        resample = True
+    elif rate_hz is not None:
+        t = log.t[0] + np.arange(int(math.floor(log.duration * rate_hz + 1e-9)) + 1) / rate_hz
+        resample = True
+    else:
+        t = log.t
+        resample = False
+
+    def on_clock(arr: Array) -> Array:
+        return _interp(t, log.t, arr) if resample else arr
+
+    if estimator is None:
+        truth = on_clock(log.pos)
+    quat = on_clock(log.quat)
+    if resample:
+        quat = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    acc = on_clock(log.acc)
+    m = t.shape[0]
+    rot = _rotations(quat)
+    u_all = np.einsum("nij,nj->ni", rot, acc)
+    u_all[:, 2] -= GRAVITY
+
+    streams = ["imu"]
+    baro = None
+    if log.baro_alt is None:
+        warn(f"{where}baro_alt: the log has no barometer; replaying without baro updates")
+    else:
+        baro_log = log.baro_alt
+        n_align = log.t <= log.t[0] + noise.baro_align_s
+        n_align[: min(2, len(log))] = True
+        offset = float(np.median(baro_log[n_align] - log.pos[n_align, 2]))
+        baro = on_clock(baro_log) - offset
+        streams.append("baro")
+
+    # --- the real fix, as local metres (None where there is no new fix)
+    gps_local: Array | None = None
+    gps_new: NDArray[np.bool_] | None = None
+    if source_name == "gps" or estimator is not None:
+        if log.gps_lla is not None:
+            lla = on_clock(log.gps_lla)
+            new = np.ones(m, dtype=bool)
+            new[1:] = np.any(lla[1:] != lla[:-1], axis=1)
+        else:
+            warn(
+                f"{where}gps_lla: the log has no GNSS fix; making one from its ground truth "
+                f"(pos) plus white noise ({noise.gps_h} m horizontal, {noise.gps_v} m vertical, "
+                f"seed {noise.seed}) about origin {origin}"
+            )
+            rng = np.random.default_rng(noise.seed)
+            sd = np.array([noise.gps_h, noise.gps_h, noise.gps_v])
+            lla = fix_from_local(truth + rng.standard_normal((m, 3)) * sd, origin)
+            new = np.ones(m, dtype=bool)
+        gps_local = local_from_fix(lla, origin, projection)
+        gps_new = new
+
+    # --- filter set-up
+    x0 = np.zeros(9)
+    x0[:3] = truth[0]
+    x0[3:6] = _initial_velocity(log, t[0])
+    ekf = ExtendedKalmanFilter(dim_x=9, dim_z=3)
+    ekf.x = x0
+    ekf.P = np.diag(np.repeat([noise.pos0**2, noise.vel0**2, noise.bias0**2], 3))
+    eye3 = np.eye(3)
+    F = np.eye(9)
+    B = np.zeros((9, 3))
+    Q = np.zeros((9, 9))
+    ekf.F, ekf.B, ekf.Q = F, B, Q
+    qa, qb = noise.acc_noise**2, noise.acc_bias_rw**2
+    last_dt = -1.0
+
+    h_baro = np.zeros((1, 9))
+    h_baro[0, 2] = 1.0
+    r_baro = np.array([[noise.baro**2]])
+    h_fix = np.zeros((3, 9))
+    h_fix[:, :3] = eye3
+    r_gps = np.diag([noise.gps_h**2, noise.gps_h**2, noise.gps_v**2])
+    r_net = np.diag([noise.net_fix_h**2, noise.net_fix_h**2, noise.net_fix_v**2])
+    baro_z = np.zeros(1)
+    h_both = np.vstack([h_fix, h_baro])
+    r_both = np.zeros((4, 4))
+    r_both[3, 3] = r_baro[0, 0]
+    z_both = np.zeros(4)
+
+    def hj_baro(_x: Array) -> Array:
+        return h_baro
+
+    def hx_baro(x: Array) -> Array:
+        return h_baro @ x
+
+    def hj_fix(_x: Array) -> Array:
+        return h_fix
+
+    def hx_fix(x: Array) -> Array:
+        return h_fix @ x
+
+    def hj_both(_x: Array) -> Array:
+        return h_both
+
+    def hx_both(x: Array) -> Array:
+        return h_both @ x
+
+    def gated(z: Array, h: Array, r: Array, gate: float | None) -> bool:
+        if gate is None:
+            return False
+        y = z - h @ ekf.x
+        s = np.einsum("ij,jk,ik->i", h, ekf.P, h) + np.diag(r)
+        return bool(np.any(y * y > gate * gate * s))
+
+    state = np.empty((m, 9))
+    pos = state[:, :3]
+    cov = np.empty((m, 9))
+    fused = np.zeros(m, dtype=bool)
+    rejected = np.zeros(m, dtype=bool)
+    pending: list[tuple[float, Array, Array]] = []  # (t measured, local fix, R)
+    lat = float(fix_latency_s)
+    t0w, t1w = win if win is not None else (-math.inf, math.inf)
+    if stepper is not None:
+        stepper.reset()
+
+    for k in range(m):
+        if k > 0:
+            dt = float(t[k] - t[k - 1])
+            r = rot[k - 1]
+            F[0:3, 6:9] = r * (-0.5 * dt * dt)
+            F[3:6, 6:9] = r * (-dt)
+            if dt != last_dt:
+                F[0:3, 3:6] = eye3 * dt
+                B[0:3] = eye3 * (0.5 * dt * dt)
+                B[3:6] = eye3 * dt
+                Q[0:3, 0:3] = eye3 * (qa * dt**3 / 3)
+                Q[0:3, 3:6] = Q[3:6, 0:3] = eye3 * (qa * dt**2 / 2)
+                Q[3:6, 3:6] = eye3 * (qa * dt)
+                Q[6:9, 6:9] = eye3 * (qb * dt)
+                last_dt = dt
+            ekf.predict(u=u_all[k - 1])
+
+        # fixes measured at this sample
+        if k > 0 and stepper is not None:
+            in_window = t0w <= t[k] < t1w if win is not None else True
+            prev = pos[k - 1] if in_window else truth[k - 1]
+            y = np.asarray(stepper.step(k, prev.copy()), dtype=np.float64)
+            if y.shape != (3,) or not np.all(np.isfinite(y)):
+                raise ValueError(
+                    f"source: {source_name}'s stepper returned {y!r} at sample {k}; "
+                    "expected a finite (3,) ENU position"
+                )
+            if in_window:
+                z = local_from_fix(fix_from_local(y, origin), origin, projection)
+                pending.append((float(t[k]), z, r_net))
+            elif gps_local is not None and gps_new is not None and gps_new[k]:
+                pending.append((float(t[k]), gps_local[k], r_gps))
+        elif source_name == "gps" and gps_local is not None and gps_new is not None:
+            if gps_new[k] and not (win is not None and t0w <= t[k] < t1w):
+                pending.append((float(t[k]), gps_local[k], r_gps))
+
+        # fuse what has arrived: the barometer and the first fix in one update
+        use_baro = baro is not None
+        if use_baro:
+            baro_z[0] = baro[k]
+            use_baro = not gated(baro_z, h_baro, r_baro, noise.baro_gate)
+        while pending and pending[0][0] + lat <= t[k] + 1e-9:
+            tm, z, r_fix = pending.pop(0)
+            h_fix[:, 3:6] = eye3 * (-(float(t[k]) - tm))
+            if gated(z, h_fix, r_fix, noise.fix_gate):
+                rejected[k] = True
+                continue
+            if use_baro:
+                h_both[:3] = h_fix
+                r_both[:3, :3] = r_fix
+                z_both[:3] = z
+                z_both[3] = baro_z[0]
+                ekf.update(z_both, hj_both, hx_both, R=r_both)
+                use_baro = False
+            else:
+                ekf.update(z, hj_fix, hx_fix, R=r_fix)
+            fused[k] = True
+        if use_baro:
+            ekf.update(baro_z, hj_baro, hx_baro, R=r_baro)
+
+        state[k] = ekf.x
+        cov[k] = ekf.P.diagonal()
+
+    if fused.any():
+        streams.append("fix")
+    if not np.all(np.isfinite(pos)):
+        raise FloatingPointError("the EKF diverged (non-finite state)")
+    return FusionResult(
+        t=np.array(t, dtype=np.float64),
+        pos=state[:, :3].copy(),
+        vel=state[:, 3:6].copy(),
+        bias=state[:, 6:9].copy(),
+        cov=cov,
+        truth=np.array(truth, dtype=np.float64),
+        source=source_name,
+        outage=win,
+        projection=projection,
+        streams_used=tuple(streams),
+        warnings=tuple(issued),
+        fix_fused=fused,
+        fix_rejected=rejected,
+    )
+
+
+def _initial_velocity(log: FlightLog, t0: float) -> Array:
+    """ENU m/s at ``t0``: the log's ``vel`` if present, else the LS slope of ``pos`` over 0.2 s."""
+    if log.vel is not None:
+        return _interp(np.array([t0]), log.t, log.vel)[0]
+    sel = (log.t >= t0) & (log.t <= t0 + 0.2)
+    if np.count_nonzero(sel) < 2:
+        i = min(int(np.searchsorted(log.t, t0)), len(log) - 2)
+        sel = np.zeros(len(log), dtype=bool)
+        sel[i : i + 2] = True
+    tt = log.t[sel] - log.t[sel].mean()
+    pp = log.pos[sel] - log.pos[sel].mean(axis=0)
+    return (tt @ pp) / (tt @ tt)
