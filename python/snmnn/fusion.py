@@ -514,7 +514,7 @@ def replay(
                 )
         resample = True
     elif rate_hz is not None:
-        t = log.t[0] + np.arange(int(math.floor(log.duration * rate_hz + 1e-9)) + 1) / rate_hz
+        t = log.t[0] + np.arange(math.floor(log.duration * rate_hz + 1e-9) + 1) / rate_hz
         resample = True
     else:
         t = log.t
@@ -663,9 +663,14 @@ def replay(
                 pending.append((float(t[k]), z, r_net))
             elif gps_local is not None and gps_new is not None and gps_new[k]:
                 pending.append((float(t[k]), gps_local[k], r_gps))
-        elif source_name == "gps" and gps_local is not None and gps_new is not None:
-            if gps_new[k] and not (win is not None and t0w <= t[k] < t1w):
-                pending.append((float(t[k]), gps_local[k], r_gps))
+        elif (
+            source_name == "gps"
+            and gps_local is not None
+            and gps_new is not None
+            and gps_new[k]
+            and not (win is not None and t0w <= t[k] < t1w)
+        ):
+            pending.append((float(t[k]), gps_local[k], r_gps))
 
         # fuse what has arrived: the barometer and the first fix in one update
         use_baro = baro is not None

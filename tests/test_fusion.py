@@ -1,0 +1,381 @@
+"""Contract tests of snmnn.fusion.replay on synthetic flights with consistent sensors."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from snmnn import FlightLog, fusion, geodesy
+from snmnn.fusion import FusionNoise, fix_from_local, local_from_fix, replay
+
+G = 9.80665
+ORIGIN = (13.0219, 77.5671, 920.0)
+RATE = 100.0
+ACC_SD = 0.05  # per-sample accelerometer noise, m/s^2, at RATE
+BARO_SD = 0.3
+GPS_SD = (0.5, 0.5, 1.0)
+# the filter told the truth about the sensors it is given
+NOISE = FusionNoise(acc_noise=ACC_SD / np.sqrt(RATE), baro=BARO_SD, gps_h=GPS_SD[0], gps_v=GPS_SD[2])
+
+
+def quat_from_rot(r: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) proper rotations with trace > -1 -> (N, 4) (w, x, y, z)."""
+    w = np.sqrt(np.maximum(0.0, 1 + r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2])) / 2
+    x = (r[:, 2, 1] - r[:, 1, 2]) / (4 * w)
+    y = (r[:, 0, 2] - r[:, 2, 0]) / (4 * w)
+    z = (r[:, 1, 0] - r[:, 0, 1]) / (4 * w)
+    q = np.column_stack([w, x, y, z])
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def flight(
+    duration: float = 60.0,
+    rate: float = RATE,
+    seed: int = 0,
+    amp: tuple[float, float, float] = (8.0, 6.0, 1.0),
+    offset: tuple[float, float, float] = (0.0, 0.0, 3.0),
+    acc_bias: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    acc_sd: float = ACC_SD,
+    baro_sd: float = BARO_SD,
+    gps_sd: tuple[float, float, float] = GPS_SD,
+    yaw_rate: float = 0.1,
+    baro: bool = True,
+    gps: bool = True,
+    acc: bool = True,
+) -> FlightLog:
+    """A smooth 3-D flight whose IMU is consistent with its trajectory.
+
+    Position is a sum of sinusoids; the attitude points the body z axis along
+    the thrust a + g e_z (as a multirotor's does) with yaw = yaw_rate * t; the
+    specific force is R^T (a + g e_z) + bias + white noise; baro = up + noise
+    + a constant offset; GPS = WGS-84 fix of the truth + white noise.
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(round(duration * rate) + 1) / rate
+    w = np.array([0.21, 0.17, 0.3])
+    ph = np.array([0.0, 0.7, 0.3])
+    amp_ = np.array(amp)
+    pos = amp_ * np.sin(w * t[:, None] + ph) + np.array(offset)
+    vel = amp_ * w * np.cos(w * t[:, None] + ph)
+    a = -amp_ * w**2 * np.sin(w * t[:, None] + ph)
+    thrust = a + np.array([0.0, 0.0, G])
+    zb = thrust / np.linalg.norm(thrust, axis=1, keepdims=True)
+    yaw = yaw_rate * t
+    xc = np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros_like(t)])
+    yb = np.cross(zb, xc)
+    yb /= np.linalg.norm(yb, axis=1, keepdims=True)
+    xb = np.cross(yb, zb)
+    rot = np.stack([xb, yb, zb], axis=2)  # columns: body axes in ENU
+    f = np.einsum("nji,nj->ni", rot, thrust) + np.array(acc_bias)
+    f += acc_sd * rng.standard_normal(f.shape)
+    kw: dict[str, np.ndarray] = {}
+    if acc:
+        kw["acc"] = f
+    if baro:
+        kw["baro_alt"] = pos[:, 2] + 123.4 + baro_sd * rng.standard_normal(len(t))
+    if gps:
+        noisy = pos + np.array(gps_sd) * rng.standard_normal(pos.shape)
+        kw["gps_lla"] = geodesy.enu_to_geodetic(noisy, *ORIGIN)
+    return FlightLog(
+        t=t, rpm=np.full((len(t), 4), 1e4), pos=pos, quat=quat_from_rot(rot), vel=vel,
+        origin=ORIGIN, omega_max=2e4, **kw,
+    )
+
+
+def at(res: fusion.FusionResult, t: float) -> int:
+    return int(np.searchsorted(res.t, t))
+
+
+class TruthStub:
+    """An estimator whose network returns the truth plus white noise (decimated clock)."""
+
+    name = "truth-stub"
+
+    def __init__(self, sd: float = 0.05, drift: tuple[float, float, float] | None = None,
+                 decimate: int = 2) -> None:
+        self.sd = sd
+        self.drift = None if drift is None else np.array(drift)
+        self.decimate = decimate
+
+    def stepper(self, log: FlightLog) -> _Stepper:
+        return _Stepper(self, log)
+
+
+class _Stepper:
+    def __init__(self, est: TruthStub, log: FlightLog) -> None:
+        self.est = est
+        self.t = log.t[:: est.decimate].copy()
+        self.truth = log.pos[:: est.decimate].copy()
+        self.calls: list[tuple[int, np.ndarray]] = []
+        self.resets = 0
+        est.last = self  # type: ignore[attr-defined]
+
+    def reset(self) -> None:
+        self.rng = np.random.default_rng(7)
+        self.resets += 1
+
+    def step(self, k: int, prev_pos: np.ndarray) -> np.ndarray:
+        self.calls.append((k, prev_pos.copy()))
+        if self.est.drift is not None:
+            # follows the true increment from the given previous position, with a
+            # velocity bias: a network that dead-reckons with a drift
+            dt = self.t[k] - self.t[k - 1]
+            return prev_pos + (self.truth[k] - self.truth[k - 1]) + self.est.drift * dt
+        return self.truth[k] + self.est.sd * self.rng.standard_normal(3)
+
+
+# ------------------------------------------------------------------ GPS source
+
+
+def test_gps_tracks_within_its_noise_and_covariance() -> None:
+    log = flight(seed=1)
+    res = replay(log, "gps", noise=NOISE)
+    assert res.streams_used == ("imu", "baro", "fix")
+    assert res.pos.shape == res.vel.shape == res.truth.shape == (len(log), 3)
+    assert res.cov.shape == (len(log), 9) and np.all(res.cov > 0)
+    rmse = res.rmse_axes()
+    assert rmse[0] < GPS_SD[0] / 3 and rmse[1] < GPS_SD[1] / 3 and rmse[2] < BARO_SD / 3
+    e, s = res.error(), res.std[:, :3]
+    assert np.all(np.mean(np.abs(e) < 3 * s, axis=0) > 0.97)
+    # and the covariance is not merely inflated: normalised errors have RMS near 1
+    z = np.sqrt(np.mean((e / s) ** 2, axis=0))
+    assert np.all((z > 0.4) & (z < 1.6)), z
+    assert res.fix_fused.all() and not res.fix_rejected.any()
+    m = res.metrics()
+    assert m["rmse"] == pytest.approx(res.rmse()) and m["fixes_fused"] == len(log)
+
+
+def test_gps_outage_then_recovery() -> None:
+    log = flight(seed=3, acc_bias=(0.03, 0.02, 0.0))
+    res = replay(log, "gps", outage=(20.0, 40.0), noise=NOISE)
+    inside = (res.t >= 20.0) & (res.t < 40.0)
+    assert not res.fix_fused[inside].any() and res.fix_fused[~inside].all()
+    horiz = np.linalg.norm(res.error()[:, :2], axis=1)
+    before = float(np.sqrt(np.mean(horiz[res.t < 20.0] ** 2)))
+    assert res.metrics()["outage_end_error"] > 3 * before
+    assert horiz[at(res, 39.9)] > horiz[at(res, 25.0)]
+    after = res.t > 45.0
+    assert float(np.sqrt(np.mean(horiz[after] ** 2))) < 2 * before + 0.02
+    assert res.rmse("outage") > res.rmse((45.0, 60.0))
+
+
+def test_held_fix_is_fused_once_per_new_value() -> None:
+    log = flight(duration=20.0, seed=4)
+    held = log.gps_lla.copy()
+    idx = (np.arange(len(log)) // 20) * 20  # 5 Hz receiver, zero-order hold at 100 Hz
+    log.gps_lla = held[idx]
+    res = replay(log, "gps", noise=NOISE)
+    assert res.fix_fused.sum() == len(np.unique(idx))
+    assert res.rmse_axes()[:2].max() < GPS_SD[0]
+
+
+def test_latency_is_respected_and_compensated() -> None:
+    log = flight(duration=30.0, seed=5)
+    res = replay(log, "gps", noise=NOISE, fix_latency_s=0.2)
+    first = res.t[np.argmax(res.fix_fused)]
+    assert first == pytest.approx(0.2, abs=1e-9)
+    assert res.rmse_axes()[:2].max() < GPS_SD[0] / 3
+
+
+def test_log_without_fix_or_baro_makes_a_seeded_fix_from_truth() -> None:
+    log = flight(duration=20.0, gps=False, baro=False)
+    with pytest.warns(UserWarning) as rec:
+        res = replay(log, "gps", noise=NOISE)
+    msgs = " ".join(str(w.message) for w in rec)
+    assert "baro_alt" in msgs and "gps_lla" in msgs
+    assert len(res.warnings) == 2 and res.streams_used == ("imu", "fix")
+    assert res.rmse_axes().max() < GPS_SD[2] / 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        again = replay(log, "gps", noise=NOISE)
+        other = replay(log, "gps", noise=FusionNoise(**{**NOISE.__dict__, "seed": 1}))
+    np.testing.assert_array_equal(again.pos, res.pos)
+    assert not np.array_equal(other.pos, res.pos)
+
+
+def test_rate_hz_resamples_onto_a_uniform_clock() -> None:
+    log = flight(duration=20.0, rate=200.0, seed=6)
+    noise = FusionNoise(**{**NOISE.__dict__, "acc_noise": ACC_SD / np.sqrt(200.0)})
+    res = replay(log, "gps", rate_hz=50.0, noise=noise)
+    assert len(res.t) == 1001
+    np.testing.assert_allclose(np.diff(res.t), 0.02, atol=1e-9)
+    np.testing.assert_allclose(res.truth[:, 0], np.interp(res.t, log.t, log.pos[:, 0]), atol=1e-12)
+    assert res.rmse_axes()[:2].max() < GPS_SD[0] / 2
+
+
+def test_innovation_gate_rejects_a_glitch() -> None:
+    log = flight(duration=30.0, seed=12)
+    glitch = (log.t >= 10.0) & (log.t < 11.0)
+    enu = geodesy.geodetic_to_enu(log.gps_lla, *ORIGIN)
+    enu[glitch, 0] += 30.0
+    log.gps_lla = geodesy.enu_to_geodetic(enu, *ORIGIN)
+    gated = replay(log, "gps", noise=FusionNoise(**{**NOISE.__dict__, "fix_gate": 5.0}))
+    plain = replay(log, "gps", noise=NOISE)
+    assert gated.fix_rejected[glitch].all() and not gated.fix_rejected[~glitch].any()
+    assert gated.metrics()["fixes_rejected"] == int(glitch.sum())
+    assert np.abs(gated.error()[glitch, 0]).max() < 1.0
+    assert np.abs(plain.error()[glitch, 0]).max() > 10.0
+
+
+# ---------------------------------------------------- no fix: dead reckoning
+
+
+def test_no_fix_dead_reckons_with_quadratic_growth_and_baro_bounds_height() -> None:
+    bias = (0.05, -0.03, 0.0)
+    log = flight(seed=2, acc_bias=bias, yaw_rate=0.0, amp=(2.0, 2.0, 0.5))
+    res = replay(log, None, noise=NOISE)
+    assert res.source == "none" and res.streams_used == ("imu", "baro")
+    assert not res.fix_fused.any()
+    horiz = np.linalg.norm(res.error()[:, :2], axis=1)
+    e6, e12, e24 = horiz[at(res, 6.0)], horiz[at(res, 12.0)], horiz[at(res, 24.0)]
+    assert e6 < e12 < e24
+    assert 3.0 < e12 / e6 < 5.0 and 3.0 < e24 / e12 < 5.0  # a bias: ~t^2, not ~t
+    expect = 0.5 * np.hypot(bias[0], bias[1]) * 12.0**2
+    assert e12 == pytest.approx(expect, rel=0.3)
+    # the reported uncertainty grows with it and still covers it
+    sh = res.std[:, 0]
+    assert sh[at(res, 24.0)] > sh[at(res, 12.0)] > sh[at(res, 6.0)]
+    assert np.mean(np.abs(res.error()) < 3 * res.std[:, :3]) > 0.97
+    # the barometer holds the height: bounded over the whole minute
+    assert np.abs(res.error()[:, 2]).max() < 2 * BARO_SD
+    assert horiz[-1] > 20 * np.abs(res.error()[:, 2]).max()
+
+
+def test_without_baro_height_drifts_too() -> None:
+    log = flight(seed=2, acc_bias=(0.0, 0.0, 0.03), yaw_rate=0.0, baro=False)
+    with pytest.warns(UserWarning, match="baro_alt"):
+        res = replay(log, None, noise=NOISE)
+    ez = np.abs(res.error()[:, 2])
+    with_baro = replay(flight(seed=2, acc_bias=(0.0, 0.0, 0.03), yaw_rate=0.0), None, noise=NOISE)
+    assert ez[-1] > 10 * np.abs(with_baro.error()[:, 2]).max()
+    assert ez[at(res, 40.0)] > ez[at(res, 20.0)] > ez[at(res, 10.0)]
+
+
+# -------------------------------------------------- closed loop (fused mode)
+
+
+def test_closed_loop_with_an_accurate_network_tracks() -> None:
+    log = flight(seed=8)
+    est = TruthStub(sd=0.05)
+    net = FusionNoise(**{**NOISE.__dict__, "net_fix_h": 0.05, "net_fix_v": 0.05})
+    res = replay(log, est, outage=(10.0, 50.0), noise=net)
+    st = est.last
+    assert st.resets == 1 and [k for k, _ in st.calls] == list(range(1, len(st.t)))
+    np.testing.assert_array_equal(res.t, st.t)
+    # teacher-forced outside the outage, the filter's own last position inside
+    for k, prev in st.calls:
+        if 10.0 <= st.t[k] < 50.0:
+            np.testing.assert_array_equal(prev, res.pos[k - 1])
+        else:
+            np.testing.assert_array_equal(prev, st.truth[k - 1])
+    assert res.rmse("outage") < 0.05
+    assert res.fix_fused[1:].all()
+    assert res.source == "truth-stub"
+
+
+def test_closed_loop_with_a_drifting_network_drifts() -> None:
+    log = flight(seed=9, duration=80.0)
+    drift = np.array([0.2, -0.1, 0.0])  # m/s
+    res = replay(log, TruthStub(drift=tuple(drift)), outage=(10.0, 50.0), noise=NOISE)
+    horiz = np.linalg.norm(res.error()[:, :2], axis=1)
+    assert horiz[at(res, 49.9)] > horiz[at(res, 30.0)] > horiz[at(res, 15.0)]
+    # the fix drifts relative to the fused position it is fed; the IMU prediction
+    # resists, so the track drifts by metres, but by less than the network alone
+    open_loop = np.hypot(*drift[:2]) * 40.0
+    assert 1.0 < horiz[at(res, 49.9)] < open_loop
+    # GPS back at 50 s pulls it in again, slowly: the biased network fix, fused
+    # at its stated 0.1 m, left the filter overconfident (cm-level position std)
+    assert res.std[at(res, 49.9), 0] < 0.05
+    assert horiz[-1] < 0.3
+
+
+def test_estimator_without_outage_replaces_gps_everywhere() -> None:
+    log = flight(duration=10.0, seed=10)
+    est = TruthStub(drift=(0.3, 0.0, 0.0))
+    res = replay(log, est, noise=NOISE)
+    assert all(np.array_equal(p, res.pos[k - 1]) for k, p in est.last.calls)
+    ex = res.error()[:, 0]
+    assert ex[-1] > ex[at(res, 5.0)] > 0.05 and ex[-1] < 0.3 * res.t[-1]
+
+
+def test_estimator_sets_the_clock() -> None:
+    log = flight(duration=5.0)
+    with pytest.raises(ValueError, match="rate_hz"):
+        replay(log, TruthStub(), rate_hz=100.0)
+    res = replay(log, TruthStub(), rate_hz=50.0)
+    assert len(res.t) == len(log.t[::2])
+
+
+def test_estimator_returning_nan_is_named() -> None:
+    class Bad(TruthStub):
+        def stepper(self, log: FlightLog) -> _Stepper:
+            st = super().stepper(log)
+            st.step = lambda k, p: np.array([np.nan, 0.0, 0.0])  # type: ignore[method-assign]
+            return st
+
+    with pytest.raises(ValueError, match="stepper returned"):
+        replay(flight(duration=2.0), Bad())
+
+
+# ------------------------------------------------------------------ projections
+
+
+@pytest.mark.parametrize("north", [10.0, 100.0])
+def test_projection_round_trips_and_mixing_costs_centimetres(north: float) -> None:
+    rng = np.random.default_rng(0)
+    enu = np.column_stack([rng.uniform(-north, north, 50), np.full(50, north), rng.uniform(0, 5, 50)])
+    # each projection both ways: exact
+    np.testing.assert_allclose(local_from_fix(fix_from_local(enu, ORIGIN), ORIGIN, "wgs84"), enu,
+                               atol=1e-6)
+    latlon = geodesy.map_reproject(enu[:, [1, 0]], ORIGIN[0], ORIGIN[1])
+    px4_fix = np.column_stack([latlon, ORIGIN[2] + enu[:, 2]])
+    np.testing.assert_allclose(local_from_fix(px4_fix, ORIGIN, "px4"), enu, atol=1e-6)
+    # WGS-84 fix read back on PX4's sphere: ~5 mm per metre north at 13 deg N (SPEC §5)
+    mixed = local_from_fix(fix_from_local(enu, ORIGIN), ORIGIN, "px4") - enu
+    assert np.all(np.abs(mixed[:, 1]) == pytest.approx(0.0051 * north, rel=0.1))
+    assert np.abs(mixed[:, 1]).min() > 0.04 * north / 10
+
+
+def test_replay_with_mixed_projection_is_biased_by_centimetres() -> None:
+    log = flight(seed=11, offset=(0.0, 80.0, 3.0), gps_sd=(0.01, 0.01, 0.02))
+    rtk = FusionNoise(**{**NOISE.__dict__, "gps_h": 0.01, "gps_v": 0.02})
+    same = replay(log, "gps", noise=rtk, projection="wgs84")
+    mixed = replay(log, "gps", noise=rtk, projection="px4")
+    expect = 0.0051 * float(np.mean(log.pos[:, 1]))  # ~0.4 m at 80 m north
+    assert np.mean(mixed.error()[:, 1]) == pytest.approx(expect, rel=0.15)
+    assert abs(np.mean(same.error()[:, 1])) < 0.05 * expect
+    assert mixed.rmse() > 10 * same.rmse()
+
+
+# ------------------------------------------------------------------ bad input
+
+
+def test_bad_inputs_raise_named_errors() -> None:
+    log = flight(duration=2.0)
+    with pytest.raises(ValueError, match="outage"):
+        replay(log, "gps", outage=(5.0, 1.0))
+    with pytest.raises(ValueError, match="outage"):
+        replay(log, "gps", outage=(1.0,))
+    with pytest.raises(ValueError, match="source"):
+        replay(log, "rtk")
+    with pytest.raises(TypeError, match="source"):
+        replay(log, 3.0)
+    with pytest.raises(ValueError, match="projection"):
+        replay(log, "gps", projection="utm")
+    with pytest.raises(ValueError, match="acc"):
+        replay(flight(duration=2.0, acc=False), "gps")
+    with pytest.raises(ValueError, match="fix_latency_s"):
+        replay(log, "gps", fix_latency_s=-0.1)
+    with pytest.raises(ValueError, match="rate_hz"):
+        replay(log, "gps", rate_hz=0.0)
+    with pytest.raises(ValueError, match="origin"):
+        replay(log, "gps", origin=(91.0, 0.0, 0.0))
+    with pytest.raises(TypeError, match="noise"):
+        replay(log, "gps", noise={"baro": 1.0})  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="log"):
+        replay(log.pos, "gps")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="FusionNoise.baro"):
+        FusionNoise(baro=-1.0)
+    with pytest.raises(ValueError, match="window"):
+        replay(log, "gps").rmse("outage")
