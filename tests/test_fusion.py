@@ -218,6 +218,30 @@ def test_innovation_gate_rejects_a_glitch() -> None:
     assert np.abs(plain.error()[glitch, 0]).max() > 10.0
 
 
+@pytest.mark.filterwarnings("ignore:.*baro_alt")
+def test_slower_filter_averages_the_imu_instead_of_aliasing_it() -> None:
+    # noise-free IMU, no baro: dead reckoning is exact up to integration error
+    log = flight(duration=10.0, rate=500.0, seed=13, acc_sd=0.0, yaw_rate=0.0, baro=False)
+    # propeller vibration at exactly 2x the filter rate: point-sampled at 50 Hz it
+    # becomes a constant 1.9 m/s^2 error
+    log.acc = log.acc + 2.0 * np.sin(2 * np.pi * 100.0 * log.t + 1.2)[:, None] * [1, 0, 0]
+    slow = replay(log, None, rate_hz=50.0, noise=NOISE)
+    assert np.abs(slow.error()).max() < 0.01
+    k = np.arange(0, len(log), 10)
+    sampled = FlightLog(t=log.t[k], rpm=log.rpm[k], pos=log.pos[k], quat=log.quat[k],
+                        acc=log.acc[k], vel=log.vel[k], origin=ORIGIN)
+    aliased = replay(sampled, None, noise=NOISE)
+    assert np.abs(aliased.error()[:, 0]).max() > 10.0
+
+
+def test_log_with_a_fix_but_no_origin_is_anchored_at_its_first_sample() -> None:
+    log = flight(duration=10.0, seed=14, offset=(30.0, -20.0, 3.0))
+    log.origin = None
+    with pytest.warns(UserWarning, match="origin"):
+        res = replay(log, "gps", noise=NOISE)
+    assert res.rmse_axes()[:2].max() < GPS_SD[0] / 2
+
+
 # ---------------------------------------------------- no fix: dead reckoning
 
 

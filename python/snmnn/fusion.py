@@ -19,7 +19,10 @@ m/s^2 and step ``dt``::
 
 This is linear in the state, so the EKF's Jacobian ``F`` is exact:
 ``F = [[I, dt I, -dt^2/2 R], [0, I, -dt R], [0, 0, I]]``, with the control
-input ``u = R f - g e_z`` entering through ``B = [dt^2/2 I; dt I; 0]``. The
+input ``u = R f - g e_z`` entering through ``B = [dt^2/2 I; dt I; 0]``; ``u``
+is the mean over the step of ``R f - g e_z`` computed on the log's own clock
+(trapezoids), a delta-velocity as a flight controller downsamples its IMU, so
+a filter slower than the log does not alias the IMU. The
 filter's ``F``, ``B`` and ``Q`` are set in place each step and filterpy's
 ``predict(u)`` propagates ``x`` and ``P``. The attitude is taken as known (it
 is the log's, i.e. the flight controller's own estimate): attitude error is
@@ -46,6 +49,10 @@ Updates (filterpy ``update(z, HJacobian, Hx, R=...)``):
   ``"px4"`` carries the sphere/ellipsoid mismatch of SPEC §5 (about 5 mm per
   metre from the origin at 13 deg N); ``"wgs84"`` round-trips to well below a
   millimetre.
+
+A barometer sample and a fix at the same step are fused in one filterpy
+update (stacked ``z``, block-diagonal ``R``), which is the same estimate as
+two sequential updates at half the cost.
 
 Fix latency: a fix measured at ``t_j`` is fused at the first filter step
 ``t_k >= t_j + fix_latency_s``, with the measurement model moved back by
@@ -432,7 +439,10 @@ def replay(
         noise: noise model; None for the defaults of :class:`FusionNoise`.
         fix_latency_s: delay between a fix's measurement and its fusion, s.
         origin: (lat0 deg, lon0 deg, h0 m) of the log's ENU frame; None takes
-            the log's, else :data:`DEFAULT_ORIGIN`.
+            the log's; a log with a fix but no origin gets the origin that puts
+            the fixes of its first second on ``pos`` on average (with a
+            warning); else
+            :data:`DEFAULT_ORIGIN`.
 
     Returns:
         The fused track and its errors.
@@ -480,20 +490,33 @@ def replay(
         raise ValueError(
             f"{where}acc: the log has no accelerometer stream; the EKF's prediction needs the IMU"
         )
-    if origin is None:
-        origin = log.origin if log.origin is not None else DEFAULT_ORIGIN
+    issued: list[str] = []
+
+    def warn(msg: str) -> None:
+        issued.append(msg)
+        warnings.warn(msg, stacklevel=3)
+
+    if origin is None and log.origin is not None:
+        origin = log.origin
+    elif origin is None and log.gps_lla is not None and (source_name == "gps" or estimator):
+        # the fix and the ground truth must share a frame: anchor the fixes of the
+        # first second on the ground truth (mean offset)
+        first = tuple(geodesy.enu_to_geodetic(-log.pos[0], *log.gps_lla[0]))
+        sel = log.t <= log.t[0] + 1.0
+        off = np.mean(geodesy.geodetic_to_enu(log.gps_lla[sel], *first) - log.pos[sel], axis=0)
+        origin = tuple(float(v) for v in geodesy.enu_to_geodetic(off, *first))
+        warn(
+            f"{where}origin: the log has a GNSS fix but no ENU origin; taking the origin "
+            f"that puts the fixes of its first second on pos (mean): {origin}"
+        )
+    elif origin is None:
+        origin = DEFAULT_ORIGIN
     try:
         origin = tuple(float(v) for v in origin)  # type: ignore[assignment]
     except (TypeError, ValueError):
         raise ValueError(f"origin: expected (lat0 deg, lon0 deg, h0 m), got {origin!r}") from None
     if len(origin) != 3 or not all(math.isfinite(v) for v in origin) or abs(origin[0]) > 90:
         raise ValueError(f"origin: expected (lat0 deg, lon0 deg, h0 m), got {origin!r}")
-
-    issued: list[str] = []
-
-    def warn(msg: str) -> None:
-        issued.append(msg)
-        warnings.warn(msg, stacklevel=3)
 
     # --- the filter's clock and the streams on it
     stepper = None
@@ -528,11 +551,9 @@ def replay(
     quat = on_clock(log.quat)
     if resample:
         quat = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-    acc = on_clock(log.acc)
     m = t.shape[0]
     rot = _rotations(quat)
-    u_all = np.einsum("nij,nj->ni", rot, acc)
-    u_all[:, 2] -= GRAVITY
+    u_all = _mean_world_accel(log, t)
 
     streams = ["imu"]
     baro = None
@@ -627,16 +648,29 @@ def replay(
     rejected = np.zeros(m, dtype=bool)
     pending: list[tuple[float, Array, Array]] = []  # (t measured, local fix, R)
     lat = float(fix_latency_s)
-    t0w, t1w = win if win is not None else (-math.inf, math.inf)
+    # where a fix is measured: the network's window, the real fix outside it
+    if win is None:
+        denied = np.ones(m, dtype=bool) if stepper is not None else np.zeros(m, dtype=bool)
+    else:
+        denied = (t >= win[0]) & (t < win[1])
+    gps_at = np.zeros(m, dtype=bool) if gps_new is None else gps_new & ~denied
     if stepper is not None:
+        gps_at[0] = False
         stepper.reset()
+    tl = t.tolist()
+    f_pb = F[0:3, 6:9]
+    f_vb = F[3:6, 6:9]
+    h_lag = h_fix[:, 3:6]
+    last_lag = 0.0
+    fix_gate, baro_gate = noise.fix_gate, noise.baro_gate
 
     for k in range(m):
+        tk = tl[k]
         if k > 0:
-            dt = float(t[k] - t[k - 1])
+            dt = tk - tl[k - 1]
             r = rot[k - 1]
-            F[0:3, 6:9] = r * (-0.5 * dt * dt)
-            F[3:6, 6:9] = r * (-dt)
+            np.multiply(r, -0.5 * dt * dt, out=f_pb)
+            np.multiply(r, -dt, out=f_vb)
             if dt != last_dt:
                 F[0:3, 3:6] = eye3 * dt
                 B[0:3] = eye3 * (0.5 * dt * dt)
@@ -648,39 +682,34 @@ def replay(
                 last_dt = dt
             ekf.predict(u=u_all[k - 1])
 
-        # fixes measured at this sample
-        if k > 0 and stepper is not None:
-            in_window = t0w <= t[k] < t1w if win is not None else True
-            prev = pos[k - 1] if in_window else truth[k - 1]
-            y = np.asarray(stepper.step(k, prev.copy()), dtype=np.float64)
-            if y.shape != (3,) or not np.all(np.isfinite(y)):
-                raise ValueError(
-                    f"source: {source_name}'s stepper returned {y!r} at sample {k}; "
-                    "expected a finite (3,) ENU position"
-                )
-            if in_window:
-                z = local_from_fix(fix_from_local(y, origin), origin, projection)
-                pending.append((float(t[k]), z, r_net))
-            elif gps_local is not None and gps_new is not None and gps_new[k]:
-                pending.append((float(t[k]), gps_local[k], r_gps))
-        elif (
-            source_name == "gps"
-            and gps_local is not None
-            and gps_new is not None
-            and gps_new[k]
-            and not (win is not None and t0w <= t[k] < t1w)
-        ):
-            pending.append((float(t[k]), gps_local[k], r_gps))
+            # the network's fix measured at this sample (closed loop)
+            if stepper is not None:
+                prev = pos[k - 1] if denied[k] else truth[k - 1]
+                y = np.asarray(stepper.step(k, prev.copy()), dtype=np.float64)
+                if y.shape != (3,) or not np.all(np.isfinite(y)):
+                    raise ValueError(
+                        f"source: {source_name}'s stepper returned {y!r} at sample {k}; "
+                        "expected a finite (3,) ENU position"
+                    )
+                if denied[k]:
+                    z = local_from_fix(fix_from_local(y, origin), origin, projection)
+                    pending.append((tk, z, r_net))
+        if gps_at[k]:
+            pending.append((tk, gps_local[k], r_gps))  # type: ignore[index]
 
         # fuse what has arrived: the barometer and the first fix in one update
         use_baro = baro is not None
         if use_baro:
-            baro_z[0] = baro[k]
-            use_baro = not gated(baro_z, h_baro, r_baro, noise.baro_gate)
-        while pending and pending[0][0] + lat <= t[k] + 1e-9:
+            baro_z[0] = baro[k]  # type: ignore[index]
+            if baro_gate is not None:
+                use_baro = not gated(baro_z, h_baro, r_baro, baro_gate)
+        while pending and pending[0][0] + lat <= tk + 1e-9:
             tm, z, r_fix = pending.pop(0)
-            h_fix[:, 3:6] = eye3 * (-(float(t[k]) - tm))
-            if gated(z, h_fix, r_fix, noise.fix_gate):
+            lag = tk - tm
+            if lag != last_lag:
+                np.multiply(eye3, -lag, out=h_lag)
+                last_lag = lag
+            if fix_gate is not None and gated(z, h_fix, r_fix, fix_gate):
                 rejected[k] = True
                 continue
             if use_baro:
@@ -718,6 +747,23 @@ def replay(
         fix_fused=fused,
         fix_rejected=rejected,
     )
+
+
+def _mean_world_accel(log: FlightLog, t: Array) -> Array:
+    """(M-1, 3) mean of ``R f - g e_z`` (ENU m/s^2) over each step [t_k, t_k+1].
+
+    The specific force is rotated into the world on the log's own clock and
+    integrated there (trapezoid); each step takes the increment of that
+    integral over its interval (a delta-velocity, as a flight controller
+    downsamples its IMU), so running the filter slower than the log does not
+    alias the IMU.
+    """
+    u = np.einsum("nij,nj->ni", _rotations(log.quat), log.acc)
+    u[:, 2] -= GRAVITY
+    steps = np.diff(log.t)[:, None]
+    integral = np.vstack([np.zeros((1, 3)), np.cumsum(0.5 * (u[1:] + u[:-1]) * steps, axis=0)])
+    at_t = _interp(t, log.t, integral)
+    return np.diff(at_t, axis=0) / np.diff(t)[:, None]
 
 
 def _initial_velocity(log: FlightLog, t0: float) -> Array:
