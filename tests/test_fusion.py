@@ -112,7 +112,6 @@ class _Stepper:
         est.last = self  # type: ignore[attr-defined]
 
     def reset(self) -> None:
-        self.rng = np.random.default_rng(7)
         self.resets += 1
 
     def step(self, k: int, prev_pos: np.ndarray) -> np.ndarray:
@@ -122,7 +121,7 @@ class _Stepper:
             # velocity bias: a network that dead-reckons with a drift
             dt = self.t[k] - self.t[k - 1]
             return prev_pos + (self.truth[k] - self.truth[k - 1]) + self.est.drift * dt
-        return self.truth[k] + self.est.sd * self.rng.standard_normal(3)
+        return self.truth[k] + self.est.sd * np.random.default_rng((7, k)).standard_normal(3)
 
 
 # ------------------------------------------------------------------ GPS source
@@ -285,11 +284,12 @@ def test_closed_loop_with_an_accurate_network_tracks() -> None:
     net = FusionNoise(**{**NOISE.__dict__, "net_fix_h": 0.05, "net_fix_v": 0.05})
     res = replay(log, est, outage=(10.0, 50.0), noise=net)
     st = est.last
-    assert st.resets == 1 and [k for k, _ in st.calls] == list(range(1, len(st.t)))
+    inside = np.flatnonzero((st.t >= 10.0) & (st.t < 50.0))
+    assert st.resets == 1 and [k for k, _ in st.calls] == list(range(1, inside[-1] + 1))
     np.testing.assert_array_equal(res.t, st.t)
-    # teacher-forced outside the outage, the filter's own last position inside
+    # teacher-forced before the outage, the filter's own last position inside
     for k, prev in st.calls:
-        if 10.0 <= st.t[k] < 50.0:
+        if k >= inside[0]:
             np.testing.assert_array_equal(prev, res.pos[k - 1])
         else:
             np.testing.assert_array_equal(prev, st.truth[k - 1])
@@ -312,6 +312,28 @@ def test_closed_loop_with_a_drifting_network_drifts() -> None:
     # at its stated 0.1 m, left the filter overconfident (cm-level position std)
     assert res.std[at(res, 49.9), 0] < 0.05
     assert horiz[-1] < 0.3
+
+
+def test_closed_loop_uses_a_batched_warm_up_when_the_stepper_has_one() -> None:
+    class Warm(TruthStub):
+        def stepper(self, log: FlightLog) -> _Stepper:
+            st = super().stepper(log)
+            st.warmed = []  # type: ignore[attr-defined]
+
+            def warm(k: int) -> None:
+                st.reset()
+                st.warmed.append(k)  # type: ignore[attr-defined]
+
+            st.warm = warm  # type: ignore[attr-defined]
+            return st
+
+    log = flight(duration=10.0, seed=15)
+    est = Warm(sd=0.05)
+    plain = replay(log, TruthStub(sd=0.05), outage=(4.0, 6.0), noise=NOISE)
+    res = replay(log, est, outage=(4.0, 6.0), noise=NOISE)
+    k0 = int(np.flatnonzero(est.last.t >= 4.0)[0])
+    assert est.last.warmed == [k0] and est.last.calls[0][0] == k0
+    np.testing.assert_array_equal(res.pos, plain.pos)
 
 
 def test_estimator_without_outage_replaces_gps_everywhere() -> None:

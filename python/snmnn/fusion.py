@@ -69,15 +69,16 @@ Sources:
   ``outage`` no fix is fused.
 * an ``Estimator`` (SN-MNN or plain MNN; any object with a
   ``stepper(log)`` method): the ``fused`` mode of SPEC §4. The filter runs on
-  the estimator's clock (``stepper.t``). ``stepper.reset()`` is called once,
-  then ``stepper.step(k, prev_pos)`` for every ``k = 1 .. M-1`` in order.
-  Outside the outage the previous position fed to the network is the true one
-  (teacher-forced warm-up while GPS is there) and the filter fuses the real
-  GPS fix; inside it the previous position is the filter's last fused
-  position and the network's output, turned into a geodetic fix and back
-  through the projection, is the position measurement (noise
-  ``net_fix_h``/``net_fix_v``). ``outage=None`` means the network replaces
-  GPS over the whole flight.
+  the estimator's clock (``stepper.t``). Before the outage the network is run
+  teacher-forced (true previous position: ``stepper.warm(k0)`` if the stepper
+  has it, else ``reset()`` and ``step(k, truth[k-1])`` for ``k = 1 .. k0-1``)
+  while the filter fuses the real GPS fix; inside the outage
+  ``step(k, prev_pos)`` is fed the filter's last fused position and its
+  output, turned into a geodetic fix and back through the projection, is the
+  position measurement (noise ``net_fix_h``/``net_fix_v``). After the outage
+  the real fix returns and the network is no longer stepped (its output would
+  not be used). ``outage=None`` means the network replaces GPS over the whole
+  flight (from ``k = 1``).
 * ``None``: IMU + barometer only, never a fix (dead reckoning).
 
 Initial state: position from the ground truth at the first sample, velocity
@@ -654,9 +655,19 @@ def replay(
     else:
         denied = (t >= win[0]) & (t < win[1])
     gps_at = np.zeros(m, dtype=bool) if gps_new is None else gps_new & ~denied
+    net_from, net_to = m, 0  # the samples the network is stepped over
     if stepper is not None:
         gps_at[0] = False
-        stepper.reset()
+        idx = np.flatnonzero(denied[1:]) + 1
+        if idx.size:
+            net_from, net_to = int(idx[0]), int(idx[-1]) + 1
+            # teacher-forced warm-up over 1 .. net_from-1 (its outputs are not fused)
+            if callable(getattr(stepper, "warm", None)):
+                stepper.warm(net_from)
+            else:
+                stepper.reset()
+                for j in range(1, net_from):
+                    stepper.step(j, truth[j - 1].copy())
     tl = t.tolist()
     f_pb = F[0:3, 6:9]
     f_vb = F[3:6, 6:9]
@@ -683,17 +694,15 @@ def replay(
             ekf.predict(u=u_all[k - 1])
 
             # the network's fix measured at this sample (closed loop)
-            if stepper is not None:
-                prev = pos[k - 1] if denied[k] else truth[k - 1]
-                y = np.asarray(stepper.step(k, prev.copy()), dtype=np.float64)
+            if net_from <= k < net_to:
+                y = np.asarray(stepper.step(k, pos[k - 1].copy()), dtype=np.float64)  # type: ignore[union-attr]
                 if y.shape != (3,) or not np.all(np.isfinite(y)):
                     raise ValueError(
                         f"source: {source_name}'s stepper returned {y!r} at sample {k}; "
                         "expected a finite (3,) ENU position"
                     )
-                if denied[k]:
-                    z = local_from_fix(fix_from_local(y, origin), origin, projection)
-                    pending.append((tk, z, r_net))
+                z = local_from_fix(fix_from_local(y, origin), origin, projection)
+                pending.append((tk, z, r_net))
         if gps_at[k]:
             pending.append((tk, gps_local[k], r_gps))  # type: ignore[index]
 
