@@ -1,6 +1,6 @@
 """snmnn: spectrally normalised memory neuron networks for GPS-denied multirotors."""
 
-from snmnn import evaluate, geodesy
+from snmnn import evaluate, fusion, geodesy
 from snmnn._core import TrainingError, __version__
 from snmnn.estimator import Estimator
 from snmnn.logs import FlightLog, LogError, load_log, split_flights, write_tlog
@@ -16,6 +16,7 @@ __all__ = [
     "TrainingError",
     "__version__",
     "evaluate",
+    "fusion",
     "geodesy",
     "load_log",
     "simulate",
