@@ -188,6 +188,11 @@ class SNMNN:
             raise TypeError(f"weights: expected a dict of arrays, got {type(weights).__name__}")
         self._net.set_params(weights)
 
+    def export_c(self, path: str | os.PathLike[str], dtype: str = "float64", **kwargs: Any) -> Any:
+        """Writes a dependency-free C99 header; returns its ``snmnn.cexport.CExport`` (see ``export_c``)."""
+        from snmnn.cexport import export_c
+        return export_c(self, path, dtype=dtype, **kwargs)
+
     # -- persistence -------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> None:
         """Writes the network to a model file (see ``snmnn.modelfile``)."""
