@@ -32,8 +32,9 @@ DRIVER = r"""
 #define {NAME}_IMPLEMENTATION
 #include "{header}"
 
-/* Streams records of (reset flag, x[N_IN]) float64 from stdin through the
-   network and writes y[N_OUT] as float64 to stdout. */
+/* Streams records of (flags, x[N_IN]) float64 from stdin through the network
+   and writes y[N_OUT] as float64 to stdout. Flags: 1 resets the memory before
+   the step, 2 replaces x[0..2] by the last output (free mode). */
 int main(void)
 {{
     {name}_state s;
@@ -43,9 +44,12 @@ int main(void)
     int i;
     fprintf(stderr, "%lu %d %d\n", (unsigned long)sizeof(s), {NAME}_STATE_BYTES, {NAME}_WEIGHT_BYTES);
     {name}_init(&s);
+    for (i = 0; i < {NAME}_N_OUT; ++i) y[i] = 0;
     while (fread(rec, sizeof(double), 1 + {NAME}_N_IN, stdin) == 1 + {NAME}_N_IN) {{
-        if (rec[0] != 0.0) {name}_reset(&s);
+        int flag = (int)rec[0];
+        if (flag & 1) {name}_reset(&s);
         for (i = 0; i < {NAME}_N_IN; ++i) x[i] = ({name}_real)rec[1 + i];
+        if (flag & 2) for (i = 0; i < 3; ++i) x[i] = y[i]; /* own output as previous position */
         {name}_step(&s, x, y);
         for (i = 0; i < {NAME}_N_OUT; ++i) out[i] = (double)y[i];
         if (fwrite(out, sizeof(double), {NAME}_N_OUT, stdout) != {NAME}_N_OUT) return 1;
@@ -120,12 +124,14 @@ def _compile(tmp: Path, sources: dict[str, str], exe: str = "prog") -> Path:
 
 
 def _run_stream(exe: Path, X: np.ndarray, segments: list[int] | None, n_out: int,
-                resets: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+                resets: np.ndarray | None = None, feedback: np.ndarray | None = None) -> tuple[np.ndarray, str]:
     flags = np.zeros(len(X))
     if resets is not None:
         flags[resets] = 1.0
     elif segments is not None:
         flags[np.concatenate([[0], np.cumsum(segments)[:-1]]).astype(int)] = 1.0
+    if feedback is not None:
+        flags[feedback] += 2.0
     rec = np.hstack([flags[:, None], X]).astype("<f8")
     res = subprocess.run([str(exe)], input=rec.tobytes(), capture_output=True, timeout=60, check=False)
     assert res.returncode == 0, res.stderr.decode()
@@ -382,3 +388,45 @@ def test_missing_folder_names_path(tmp_path: Path) -> None:
         _small_net().export_c(tmp_path / "no" / "such" / "x.h")
     with pytest.raises(OSError, match="path"):
         _small_net().export_c(tmp_path)
+
+
+# -- the estimator's pipeline ----------------------------------------------------
+@needs_cc
+@pytest.mark.parametrize("target", ["position", "delta"])
+def test_estimator_export_teacher_and_free_over_real_flights(tmp_path: Path, crazyflie_files: list[Path],
+                                                             target: str) -> None:
+    """Estimator.export_c: raw features in, metres out, as Estimator.predict
+    in teacher mode and in free mode (own output fed back after an outage)."""
+    from snmnn import features as F
+    from snmnn.estimator import prepare_log
+
+    by_name = {p.name: p for p in crazyflie_files}
+    if any(f not in by_name for f in FLIGHTS):
+        pytest.skip(f"Crazyflie flights {FLIGHTS} not found")
+    logs = [snmnn.load_log(by_name[f]) for f in FLIGHTS]
+    est = snmnn.Estimator(gamma=1.0, hidden=[100], target=target, rate_hz=RATE_HZ, seed=1)
+    est.fit(logs, epochs=2, progress=False)
+    log = logs[1]
+    X, _ = F.make_xy(prepare_log(log, RATE_HZ), est.features, est.target)
+    t = np.asarray(prepare_log(log, RATE_HZ).t)
+    j0 = len(t) // 2  # outage after sample j0: rows j0 + 1.. feed back
+    outage = float(t[j0])
+    teacher = est.predict(log, mode="teacher").pos
+    free = est.predict(log, mode="free", outage_start=outage).pos
+    assert np.max(np.abs(free[j0 + 1:] - teacher[j0 + 1:])) > 1e-6  # free mode really differs
+    for dtype, tol in (("float64", 1e-12), ("float32", 1e-4)):
+        sub = tmp_path / dtype
+        sub.mkdir()
+        info = est.export_c(sub / "est.h", dtype)
+        text = info.path.read_text()
+        assert f"target '{target}'" in text and "prev_x" in text
+        exe = _build_driver(sub, info)
+        got_t, _ = _run_stream(exe, X, [len(X)], 3)
+        assert np.max(np.abs(got_t - teacher)) <= tol
+        got_f, _ = _run_stream(exe, X, [len(X)], 3, feedback=np.arange(j0 + 1, len(X)))
+        assert np.max(np.abs(got_f - free)) <= tol
+
+
+def test_estimator_export_needs_fitting(tmp_path: Path) -> None:
+    with pytest.raises(RuntimeError, match="fit"):
+        snmnn.Estimator(hidden=[4]).export_c(tmp_path / "e.h")

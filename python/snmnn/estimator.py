@@ -394,6 +394,34 @@ class Estimator:
         return Track(t=st.t[1:].copy(), pos=pos, truth=st.truth[1:].copy(), mode=mode,
                      outage_start=None if outage_start is None else float(outage_start))
 
+    # -- export --------------------------------------------------------------
+    def export_c(self, path: str | os.PathLike[str], dtype: str = "float64", name: str = "snmnn") -> Any:
+        """Writes the network with this estimator's scaling as a C99 header.
+
+        The flight controller feeds the raw features of :mod:`snmnn.features`
+        (previous position in ENU metres, ``rpm / omega_max``, attitude ...)
+        at ``rate_hz`` and gets the predicted position in ENU metres (target
+        ``"delta"``: the previous position is added back in the header). See
+        :func:`snmnn.cexport.export_c` and ``docs/flight_controller.md``.
+
+        Returns:
+            The :class:`snmnn.cexport.CExport` (path, footprint).
+
+        Raises:
+            RuntimeError: not fitted. ValueError / OSError: as ``export_c``.
+        """
+        from snmnn.cexport import export_c
+
+        self._check_fitted()
+        assert self.x_scaler is not None and self.y_scaler is not None
+        names = ", ".join(F.feature_names(self.features))
+        return export_c(self.net, path, dtype=dtype, name=name,
+                        input_mean=self.x_scaler.mean, input_std=self.x_scaler.std,
+                        output_mean=self.y_scaler.mean, output_std=self.y_scaler.std,
+                        output_offset_input=[0, 1, 2] if self.target == "delta" else None,
+                        description=f"Estimator: features {self.features!r} at {self.rate_hz:g} Hz, "
+                                    f"target {self.target!r}; x = [{names}]")
+
     # -- persistence -----------------------------------------------------------
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta: dict[str, Any] = {"config": self.config, "fitted": self.fitted,
