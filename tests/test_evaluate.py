@@ -251,13 +251,27 @@ def test_compare_with_fusion_stub(tiny) -> None:
 
 def test_compare_argument_errors(tiny) -> None:
     train, test = tiny
-    with pytest.raises(ValueError, match="training and test"):
+    with pytest.raises(ValueError, match="no training flights"):
         E.compare([], test)
+    with pytest.raises(ValueError, match="test flight"):
+        E.compare(train, [])
     a, b = Estimator(hidden=[4], rate_hz=25), Estimator(hidden=[4], rate_hz=50)
     with pytest.raises(ValueError, match="rates"):
         E.compare(train, test, estimators=[a, b], epochs=1, fusion=False)
     with pytest.raises(TypeError, match="estimator options"):
         E.compare(train, test, estimators=[a], hidden=[8], fusion=False)
+
+
+def test_compare_saved_model_without_training_flights(tiny) -> None:
+    train, test = tiny
+    est = Estimator(hidden=[4])
+    est.fit(train, epochs=1, progress=False)
+    cmp = E.compare([], test, estimators={"model": est}, windows=(2,), fusion=False)
+    names = {(r.name, r.mode) for r in cmp.rows}
+    assert ("model", "teacher") in names and ("hold", "free") in names
+    # the physics baseline needs training flights: left out, not fitted on the test set
+    assert not any(r.name == "physics dead reckoning" for r in cmp.rows)
+    assert cmp.physics is None
 
 
 def test_compare_on_real_flights(crazyflie_files) -> None:
