@@ -242,7 +242,7 @@ def test_compare_with_fusion_stub(tiny) -> None:
     t = test[0].resample(25).t
     tiles = [(float(t[a]), float(t[b])) for w in (2, 10) for a, b in E.tile_windows(t, w)]
     est_outages = [o for _, s, o in stub.calls if s is est]
-    assert est_outages == [None] + tiles
+    assert est_outages == tiles + [None]
     assert [o for _, s, o in stub.calls if s == "gps"] == tiles + [None]
     assert [o for _, s, o in stub.calls if s is None] == [None]
     with pytest.raises(TypeError, match="fusion"):

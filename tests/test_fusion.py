@@ -148,7 +148,7 @@ def test_gps_tracks_within_its_noise_and_covariance() -> None:
 def test_gps_outage_then_recovery() -> None:
     log = flight(seed=3, acc_bias=(0.03, 0.02, 0.0))
     res = replay(log, "gps", outage=(20.0, 40.0), noise=NOISE)
-    inside = (res.t >= 20.0) & (res.t < 40.0)
+    inside = (res.t > 20.0) & (res.t <= 40.0)
     assert not res.fix_fused[inside].any() and res.fix_fused[~inside].all()
     horiz = np.linalg.norm(res.error()[:, :2], axis=1)
     before = float(np.sqrt(np.mean(horiz[res.t < 20.0] ** 2)))
@@ -284,7 +284,7 @@ def test_closed_loop_with_an_accurate_network_tracks() -> None:
     net = FusionNoise(**{**NOISE.__dict__, "net_fix_h": 0.05, "net_fix_v": 0.05})
     res = replay(log, est, outage=(10.0, 50.0), noise=net)
     st = est.last
-    inside = np.flatnonzero((st.t >= 10.0) & (st.t < 50.0))
+    inside = np.flatnonzero((st.t > 10.0) & (st.t <= 50.0))
     assert st.resets == 1 and [k for k, _ in st.calls] == list(range(1, inside[-1] + 1))
     np.testing.assert_array_equal(res.t, st.t)
     # teacher-forced before the outage, the filter's own last position inside
@@ -331,7 +331,7 @@ def test_closed_loop_uses_a_batched_warm_up_when_the_stepper_has_one() -> None:
     est = Warm(sd=0.05)
     plain = replay(log, TruthStub(sd=0.05), outage=(4.0, 6.0), noise=NOISE)
     res = replay(log, est, outage=(4.0, 6.0), noise=NOISE)
-    k0 = int(np.flatnonzero(est.last.t >= 4.0)[0])
+    k0 = int(np.flatnonzero(est.last.t > 4.0)[0])
     assert est.last.warmed == [k0] and est.last.calls[0][0] == k0
     np.testing.assert_array_equal(res.pos, plain.pos)
 
@@ -425,3 +425,24 @@ def test_bad_inputs_raise_named_errors() -> None:
         FusionNoise(baro=-1.0)
     with pytest.raises(ValueError, match="window"):
         replay(log, "gps").rmse("outage")
+
+
+def test_replay_windows_equals_full_replays_restricted_to_each_window() -> None:
+    log = flight(duration=20.0, seed=21)
+    rate = RATE / 2  # the stub estimator runs on every second sample
+    wins = [(3.0, 5.0), (8.0, 13.0), (13.0, 19.0)]
+    est = TruthStub(drift=(0.2, -0.1, 0.0))
+    got = fusion.replay_windows(log, ["gps", None, est], wins, rate_hz=rate, noise=NOISE)
+    assert len(got) == 3 and all(len(row) == len(wins) for row in got)
+    for i, src in enumerate(["gps", "gps", est]):
+        for j, (t0, t1) in enumerate(wins):
+            full = replay(log, src, outage=(t0, t1), rate_hz=None if src is est else rate,
+                          noise=NOISE)
+            inside = (full.t > t0) & (full.t <= t1)
+            w = got[i][j]
+            np.testing.assert_allclose(w.t, full.t[inside], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(w.pos, full.pos[inside], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(w.cov, full.cov[inside], rtol=1e-9, atol=1e-12)
+            assert not w.fix_fused.any() or src is est
+    # the windows are not trivially equal to each other
+    assert not np.allclose(got[0][1].pos[-1], got[2][1].pos[-1])

@@ -405,6 +405,16 @@ def _default_fusion() -> FusionFn | None:
     return replay  # type: ignore[no-any-return]
 
 
+def _rate_kw(fuse: Any, source: Any, rate: float) -> dict[str, float]:
+    """The default replay runs ``"gps"``/None sources on the estimators' clock
+    (an estimator sets its own); other fusion callables get no extra argument."""
+    from snmnn import fusion as _fusion
+
+    if fuse is _fusion.replay and (source is None or isinstance(source, str)):
+        return {"rate_hz": rate}
+    return {}
+
+
 def _on_clock(result: Any, t: np.ndarray) -> np.ndarray:
     """A fusion result's (M, 3) positions linearly interpolated onto t (N,)."""
     rt = np.asarray(result.t, dtype=np.float64)
@@ -473,14 +483,23 @@ def _evaluate_flight(log: Any, rate: float, named: dict[str, Estimator], physics
     if fuse is not None:
         sources: list[tuple[str, Any, Any]] = [(nm, e, e) for nm, e in named.items()]
         sources += [("EKF IMU+baro", None, "gps")]
-        for name, whole_src, window_src in sources:
-            whole = _on_clock(fuse(log, whole_src, outage=None), t)
+        outages = [(float(t[j0]), float(t[j1])) for _, j0, j1 in tiles]
+        from snmnn import fusion as _fusion
+
+        if fuse is _fusion.replay and tiles:
+            # one GPS-fused pass, then every window from its own start
+            per_window = _fusion.replay_windows(log, [ws for _, _, ws in sources], outages,
+                                                rate_hz=rate)
+        else:
+            per_window = [[fuse(log, ws, outage=o) for o in outages] for _, _, ws in sources]
+        for (name, whole_src, _), results in zip(sources, per_window):
+            whole = _on_clock(fuse(log, whole_src, outage=None, **_rate_kw(fuse, whole_src, rate)), t)
             acc[(name, "fused")].add(whole[1:], y[1:])
-            for w, j0, j1 in tiles:
-                track = _on_clock(fuse(log, window_src, outage=(float(t[j0]), float(t[j1]))), t)
+            for (w, j0, j1), r in zip(tiles, results):
+                track = _on_clock(r, t)
                 acc[(name, "fused")].windows.append(
                     window_result(track[j0 + 1 : j1 + 1], y, t, j0, j1, w))
-        gps = _on_clock(fuse(log, "gps", outage=None), t)
+        gps = _on_clock(fuse(log, "gps", outage=None, **_rate_kw(fuse, "gps", rate)), t)
         key = ("EKF GPS (no outage)", "fused")
         acc[key].add(gps[1:], y[1:])
         add_windows(key, lambda j0, j1, g=gps: g[j0 + 1 : j1 + 1])

@@ -119,6 +119,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any, Literal, Protocol, runtime_checkable
 
@@ -139,6 +140,7 @@ __all__ = [
     "fix_from_local",
     "local_from_fix",
     "replay",
+    "replay_windows",
 ]
 
 #: Standard gravity, m/s^2.
@@ -285,9 +287,11 @@ class FusionResult:
                 raise ValueError(f"window: expected None, 'outage' or (t0, t1), got {window!r}")
             if self.outage is None:
                 raise ValueError("window='outage': this replay had no outage")
-            window = self.outage
-        t0, t1 = _check_window(window, "window")
-        mask = (self.t >= t0) & (self.t <= t1)
+            t0, t1 = self.outage
+            mask = (self.t > t0) & (self.t <= t1)  # the samples without a fix
+        else:
+            t0, t1 = _check_window(window, "window")
+            mask = (self.t >= t0) & (self.t <= t1)
         if not mask.any():
             raise ValueError(f"window {window!r}: no sample of the track falls inside it")
         return mask
@@ -322,7 +326,7 @@ class FusionResult:
             "streams_used": list(self.streams_used),
         }
         if self.outage is not None:
-            mask = (self.t >= self.outage[0]) & (self.t <= self.outage[1])
+            mask = (self.t > self.outage[0]) & (self.t <= self.outage[1])
             if mask.any():
                 out["rmse_outage"] = self.rmse("outage")
                 out["outage_end_error"] = float(err[np.flatnonzero(mask)[-1]])
@@ -411,6 +415,16 @@ def _check_window(window: Any, name: str) -> tuple[float, float]:
 # -------------------------------------------------------------------- replay
 
 
+@dataclass
+class _Checkpoint:
+    """The filter between two samples: everything the loop carries forward."""
+
+    k: int
+    x: Array
+    P: Array
+    pending: list[tuple[float, Array, Array]]
+
+
 def replay(
     log: FlightLog,
     source: Any,
@@ -430,7 +444,9 @@ def replay(
         source: the position fix: ``"gps"`` (the log's fix, or one made from
             its ground truth), ``None`` (no fix: IMU + baro), or an estimator
             (an object with ``stepper(log)``; closed loop, SPEC §4 ``fused``).
-        outage: (t0, t1) seconds of log time without the real GPS, or None.
+        outage: (t0, t1) seconds of log time without the real GPS, or None:
+            the last real fix is the one at the last sample with t <= t0, and
+            none is fused at t0 < t <= t1 (so the window's end has no fix).
             For ``"gps"`` no fix is fused in the window; for an estimator the
             network's fix replaces GPS in it (None: the whole flight).
         projection: how a geodetic fix becomes local metres, "wgs84" or "px4".
@@ -455,6 +471,79 @@ def replay(
         TypeError: a source that is neither a string, None nor an estimator;
             ``noise`` not a :class:`FusionNoise`.
     """
+    res, _ = _replay(log, source, outage=outage, projection=projection, rate_hz=rate_hz,
+                     noise=noise, fix_latency_s=fix_latency_s, origin=origin)
+    return res
+
+
+def replay_windows(
+    log: FlightLog,
+    sources: Sequence[Any],
+    windows: Sequence[tuple[float, float]],
+    *,
+    rate_hz: float,
+    projection: Projection = "wgs84",
+    noise: FusionNoise | None = None,
+    fix_latency_s: float = 0.0,
+    origin: tuple[float, float, float] | None = None,
+) -> list[list[FusionResult]]:
+    """Many GPS outages of one flight, each replayed only over its own window.
+
+    The filter runs once over the flight fusing the real GPS fix (source
+    ``"gps"``, no outage) and keeps its state at each window's start; each
+    (source, window) is then replayed from that state to the window's end.
+    Every result is therefore exactly the corresponding
+    ``replay(log, source, outage=(t0, t1), rate_hz=rate_hz)`` restricted to
+    the window (tested), at the cost of the window instead of the flight.
+
+    Args:
+        log: the flight.
+        sources: each ``"gps"`` (no fix in the window: IMU + baro), ``None``
+            (the same inside a window) or an estimator (its fix in the window).
+        windows: (t0, t1) seconds: the last fix is fused at the last sample
+            with t <= t0, none after it up to and including t1.
+        rate_hz: the filter's clock (an estimator's own rate).
+        projection, noise, fix_latency_s, origin: as :func:`replay`.
+
+    Returns:
+        ``results[i][j]`` for source i and window j, covering the samples
+        t0 < t <= t1.
+    """
+    wins = [_check_window(w, "windows") for w in windows]
+    common = {"projection": projection, "noise": noise, "fix_latency_s": fix_latency_s,
+              "origin": origin}
+    _, checkpoints = _replay(log, "gps", rate_hz=rate_hz, checkpoints=[w[0] for w in wins],
+                             **common)  # type: ignore[arg-type]
+    out: list[list[FusionResult]] = []
+    for src in sources:
+        row = []
+        for t0, t1 in wins:
+            is_est = src is not None and not isinstance(src, str)
+            res, _ = _replay(log, "gps" if src is None else src, outage=(t0, t1),
+                             rate_hz=None if is_est else rate_hz, start=checkpoints[t0], stop=t1,
+                             **common)  # type: ignore[arg-type]
+            row.append(res)
+        out.append(row)
+    return out
+
+
+def _replay(
+    log: FlightLog,
+    source: Any,
+    *,
+    outage: tuple[float, float] | None = None,
+    projection: Projection = "wgs84",
+    rate_hz: float | None = None,
+    noise: FusionNoise | None = None,
+    fix_latency_s: float = 0.0,
+    origin: tuple[float, float, float] | None = None,
+    checkpoints: Sequence[float] = (),
+    start: _Checkpoint | None = None,
+    stop: float | None = None,
+) -> tuple[FusionResult, dict[float, _Checkpoint]]:
+    """:func:`replay`, optionally keeping the filter's state after the last
+    sample at or before each time in ``checkpoints``, starting from such a
+    state (``start``) and stopping after the last sample at or before ``stop``."""
     if not isinstance(log, FlightLog):
         raise TypeError(f"log: expected a snmnn.FlightLog, got {type(log).__name__}")
     noise = FusionNoise() if noise is None else noise
@@ -653,11 +742,10 @@ def replay(
     if win is None:
         denied = np.ones(m, dtype=bool) if stepper is not None else np.zeros(m, dtype=bool)
     else:
-        denied = (t >= win[0]) & (t < win[1])
+        denied = (t > win[0]) & (t <= win[1])
     gps_at = np.zeros(m, dtype=bool) if gps_new is None else gps_new & ~denied
     net_from, net_to = m, 0  # the samples the network is stepped over
     if stepper is not None:
-        gps_at[0] = False
         idx = np.flatnonzero(denied[1:]) + 1
         if idx.size:
             net_from, net_to = int(idx[0]), int(idx[-1]) + 1
@@ -675,7 +763,25 @@ def replay(
     last_lag = 0.0
     fix_gate, baro_gate = noise.fix_gate, noise.baro_gate
 
-    for k in range(m):
+    k_begin = 0
+    if start is not None:
+        k_begin = start.k
+        ekf.x = start.x.copy()
+        ekf.P = start.P.copy()
+        pending = list(start.pending)
+        last_lag = math.nan
+    k_end = m if stop is None else int(np.searchsorted(t, stop, side="right"))
+    # checkpoint c is taken before the first sample with t > c
+    take: dict[int, list[float]] = {}
+    for c in checkpoints:
+        take.setdefault(int(np.searchsorted(t, c, side="right")), []).append(float(c))
+    saved: dict[float, _Checkpoint] = {}
+
+    for k in range(k_begin, k_end):
+        if k in take:
+            snap = _Checkpoint(k, ekf.x.copy(), ekf.P.copy(), list(pending))
+            for c in take[k]:
+                saved[c] = snap
         tk = tl[k]
         if k > 0:
             dt = tk - tl[k - 1]
@@ -693,9 +799,12 @@ def replay(
                 last_dt = dt
             ekf.predict(u=u_all[k - 1])
 
-            # the network's fix measured at this sample (closed loop)
+            # the network's fix measured at this sample (closed loop); its
+            # previous position is the filter's last posterior
             if net_from <= k < net_to:
-                y = np.asarray(stepper.step(k, pos[k - 1].copy()), dtype=np.float64)  # type: ignore[union-attr]
+                prev = (start.x[:3].copy() if start is not None and k == k_begin
+                        else pos[k - 1].copy())
+                y = np.asarray(stepper.step(k, prev), dtype=np.float64)  # type: ignore[union-attr]
                 if y.shape != (3,) or not np.all(np.isfinite(y)):
                     raise ValueError(
                         f"source: {source_name}'s stepper returned {y!r} at sample {k}; "
@@ -737,25 +846,31 @@ def replay(
         state[k] = ekf.x
         cov[k] = ekf.P.diagonal()
 
-    if fused.any():
+    for k in range(k_end, m + 1):
+        if k in take:
+            for c in take[k]:
+                saved[c] = _Checkpoint(k, ekf.x.copy(), ekf.P.copy(), list(pending))
+    sl = slice(k_begin, k_end)
+    if fused[sl].any():
         streams.append("fix")
-    if not np.all(np.isfinite(pos)):
+    if not np.all(np.isfinite(pos[sl])):
         raise FloatingPointError("the EKF diverged (non-finite state)")
-    return FusionResult(
-        t=np.array(t, dtype=np.float64),
-        pos=state[:, :3].copy(),
-        vel=state[:, 3:6].copy(),
-        bias=state[:, 6:9].copy(),
-        cov=cov,
-        truth=np.array(truth, dtype=np.float64),
+    result = FusionResult(
+        t=np.array(t[sl], dtype=np.float64),
+        pos=state[sl, :3].copy(),
+        vel=state[sl, 3:6].copy(),
+        bias=state[sl, 6:9].copy(),
+        cov=cov[sl].copy(),
+        truth=np.array(truth[sl], dtype=np.float64),
         source=source_name,
         outage=win,
         projection=projection,
         streams_used=tuple(streams),
         warnings=tuple(issued),
-        fix_fused=fused,
-        fix_rejected=rejected,
+        fix_fused=fused[sl].copy(),
+        fix_rejected=rejected[sl].copy(),
     )
+    return result, saved
 
 
 def _mean_world_accel(log: FlightLog, t: Array) -> Array:
