@@ -127,8 +127,9 @@ class _Stepper:
 # ------------------------------------------------------------------ GPS source
 
 
-def test_gps_tracks_within_its_noise_and_covariance() -> None:
-    log = flight(seed=1)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_gps_tracks_within_its_noise_and_covariance(seed: int) -> None:
+    log = flight(seed=seed)
     res = replay(log, "gps", noise=NOISE)
     assert res.streams_used == ("imu", "baro", "fix")
     assert res.pos.shape == res.vel.shape == res.truth.shape == (len(log), 3)
@@ -141,6 +142,11 @@ def test_gps_tracks_within_its_noise_and_covariance() -> None:
     z = np.sqrt(np.mean((e / s) ** 2, axis=0))
     assert np.all((z > 0.4) & (z < 1.6)), z
     assert res.fix_fused.all() and not res.fix_rejected.any()
+    # the residual of the start-up baro alignment is estimated within its uncertainty
+    first = log.t <= 0.5
+    c_true = np.median(log.baro_alt[first] - log.pos[first, 2]) - 123.4
+    c, c_sd = res.baro_offset[-1]
+    assert abs(c - c_true) < 3 * c_sd and c_sd < res.baro_offset[0, 1]
     m = res.metrics()
     assert m["rmse"] == pytest.approx(res.rmse()) and m["fixes_fused"] == len(log)
 

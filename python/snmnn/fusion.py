@@ -4,8 +4,8 @@
 over a :class:`snmnn.FlightLog` and returns a :class:`FusionResult`: the fused
 track, its covariance and its errors against the log's ground truth.
 
-State (9): position ``p`` (ENU, m), velocity ``v`` (ENU, m/s) and accelerometer
-bias ``b`` (body FLU, m/s^2).
+State (10): position ``p`` (ENU, m), velocity ``v`` (ENU, m/s), accelerometer
+bias ``b`` (body FLU, m/s^2) and the barometer's residual offset ``c`` (m).
 
 Prediction (IMU-driven, strapdown with the log's attitude). With ``f`` the
 measured specific force (body, m/s^2, +9.81 on z at rest), ``R`` the attitude
@@ -16,10 +16,12 @@ m/s^2 and step ``dt``::
     p' = p + v dt + a dt^2 / 2
     v' = v + a dt
     b' = b                                  (random walk)
+    c' = c                                  (random walk)
 
 This is linear in the state, so the EKF's Jacobian ``F`` is exact:
-``F = [[I, dt I, -dt^2/2 R], [0, I, -dt R], [0, 0, I]]``, with the control
-input ``u = R f - g e_z`` entering through ``B = [dt^2/2 I; dt I; 0]``; ``u``
+``F = [[I, dt I, -dt^2/2 R, 0], [0, I, -dt R, 0], [0, 0, I, 0], [0, 0, 0, 1]]``,
+with the control input ``u = R f - g e_z`` entering through
+``B = [dt^2/2 I; dt I; 0; 0]``; ``u``
 is the mean over the step of ``R f - g e_z`` computed on the log's own clock
 (trapezoids), a delta-velocity as a flight controller downsamples its IMU, so
 a filter slower than the log does not alias the IMU. The
@@ -29,15 +31,21 @@ is the log's, i.e. the flight controller's own estimate): attitude error is
 not modelled. Process noise: white accelerometer noise of density
 ``acc_noise`` (continuous-time, so ``Q_vv = acc_noise^2 dt I``,
 ``Q_pv = acc_noise^2 dt^2/2 I``, ``Q_pp = acc_noise^2 dt^3/3 I``) and a bias
-random walk (``Q_bb = acc_bias_rw^2 dt I``).
+random walk (``Q_bb = acc_bias_rw^2 dt I``), and a barometer drift
+(``Q_cc = baro_drift^2 dt``).
 
 Updates (filterpy ``update(z, HJacobian, Hx, R=...)``):
 
-* barometer: ``z = baro_alt - offset`` against ``p_z``. The barometer's
-  constant offset is removed at the start: the median of ``baro_alt - p_z``
-  over the first ``baro_align_s`` seconds, with ``p_z`` the ground truth (as a
-  flight controller aligns its baro to its height reference while the position
-  is known). A log without a barometer (the Crazyflie logs) is replayed
+* barometer: ``z = baro_alt - offset`` against ``p_z + c``. The barometer's
+  arbitrary constant offset is removed at the start: the median of
+  ``baro_alt - p_z`` over the first ``baro_align_s`` seconds, with ``p_z`` the
+  ground truth (as a flight controller aligns its baro to its height
+  reference while the position is known). What that median gets wrong (its
+  standard error, ``1.25 baro / sqrt(n)``, is the initial std of ``c``) and
+  any later drift are the state ``c``: without it a few centimetres of
+  offset error would sit in the height estimate unaccounted for by its
+  covariance. A fix makes ``c`` observable; without one it stays at its
+  initial uncertainty. A log without a barometer (the Crazyflie logs) is replayed
   without one, with a warning.
 * position fix: a geodetic fix ``(lat, lon, h)`` turned into local metres by
   the chosen ``projection``: ``"wgs84"`` (exact ellipsoidal ENU,
@@ -87,10 +95,27 @@ truth over the first 0.2 s; bias zero. Initial standard deviations from
 ``FusionNoise``. A log without ``acc`` raises ``ValueError``: there is no
 process model without the IMU (no constant-velocity fallback).
 
+Behaviour worth knowing:
+
+* The barometer also moves the horizontal estimate, through the bias states:
+  when the vehicle is tilted a body-axis accelerometer bias has a vertical
+  component that the barometer observes, so baro noise leaks into the
+  horizontal bias estimate (on the synthetic flights of the tests, with a
+  noise-free IMU and a 0.3 m baro: 0.1-0.6 m after 10 s of dead reckoning,
+  metres after a minute).
+* A fix fused with a stated noise smaller than its real error (a biased or
+  drifting network) makes the filter overconfident: after a closed-loop
+  outage with a drifting network the returning GPS takes ~20 s to pull the
+  track in, where after a plain GPS outage it is back within half a second.
+* Cost: about 35 us per step on one core, two thirds of it inside filterpy's
+  ``predict``/``update`` (a 60 s log replays in ~0.1 s at 50 Hz, ~0.2 s at
+  100 Hz, ~1.1 s at 500 Hz; CPU time, GPS source). Use ``rate_hz`` to run
+  slower than the log: the IMU is averaged over each step, not sampled.
+
 Differences from PX4 EKF2 (the filter the paper replays through, PX4-ECL):
 
 * EKF2 has 24 states (quaternion, velocity, position, gyro bias, accelerometer
-  bias, earth and body magnetic field, wind); this filter has 9. It does not
+  bias, earth and body magnetic field, wind); this filter has 10. It does not
   estimate attitude or gyro bias (it uses the log's attitude, so attitude
   errors are not in its covariance), magnetic field or wind.
 * EKF2 fuses on a delayed time horizon (measurements at their timestamps,
@@ -98,8 +123,9 @@ Differences from PX4 EKF2 (the filter the paper replays through, PX4-ECL):
   state to the present; this filter fuses a late fix at its arrival with the
   constant-velocity correction above.
 * EKF2 fuses GPS velocity as well as position, and a barometer with its own
-  offset and bias handling (and ground-effect compensation); here only GPS
-  position and a baro altitude with its offset removed once at the start.
+  offset and bias estimator (and ground-effect compensation); here only GPS
+  position, and a baro altitude with its offset removed at the start and the
+  residual offset carried as one state.
 * EKF2 gates every measurement on its innovation (``EKF2_GPS_P_GATE`` and
   ``EKF2_BARO_GATE``, 5 standard deviations by default) and resets the
   position to GPS after the fix has been rejected for a timeout. Here the gate
@@ -187,6 +213,8 @@ class FusionNoise:
         acc_bias_rw: accelerometer bias random walk, m/s^2/sqrt(s).
         baro: barometer altitude noise, m (sensor noise ~0.1 m plus prop wash;
             EKF2's default ``EKF2_BARO_NOISE`` of 3.5 m is far more cautious).
+        baro_drift: random walk of the barometer's offset, m/sqrt(s) (weather
+            and temperature: ~0.1 m per minute).
         gps_h: horizontal GPS position noise, m (``EKF2_GPS_P_NOISE`` 0.5 m).
         gps_v: vertical GPS position noise, m.
         net_fix_h: horizontal noise of the network's fix, m (SPEC §3: a few cm
@@ -206,6 +234,7 @@ class FusionNoise:
     acc_noise: float = 0.035
     acc_bias_rw: float = 1e-3
     baro: float = 0.5
+    baro_drift: float = 0.01
     gps_h: float = 0.5
     gps_v: float = 1.0
     net_fix_h: float = 0.1
@@ -243,7 +272,9 @@ class FusionResult:
         vel: (M, 3) fused velocity, ENU m/s.
         bias: (M, 3) estimated accelerometer bias, body FLU m/s^2.
         cov: (M, 9) diagonal of the state covariance: position m^2, velocity
-            (m/s)^2, bias (m/s^2)^2.
+            (m/s)^2, accelerometer bias (m/s^2)^2.
+        baro_offset: (M, 2) the barometer's residual offset ``c`` and its
+            standard deviation, metres (zeros and the prior if no baro).
         truth: (M, 3) ground-truth position, ENU metres.
         source: "gps", "none", or the estimator's name.
         outage: (t0, t1) seconds of GPS denial, or None.
@@ -259,6 +290,7 @@ class FusionResult:
     vel: Array
     bias: Array
     cov: Array
+    baro_offset: Array
     truth: Array
     source: str
     outage: tuple[float, float] | None
@@ -499,7 +531,7 @@ def replay(
 
     if origin is None and log.origin is not None:
         origin = log.origin
-    elif origin is None and log.gps_lla is not None and (source_name == "gps" or estimator):
+    elif origin is None and log.gps_lla is not None and source_name != "none":
         # the fix and the ground truth must share a frame: anchor the fixes of the
         # first second on the ground truth (mean offset)
         first = tuple(geodesy.enu_to_geodetic(-log.pos[0], *log.gps_lla[0]))
@@ -558,6 +590,7 @@ def replay(
 
     streams = ["imu"]
     baro = None
+    baro_c0 = noise.baro
     if log.baro_alt is None:
         warn(f"{where}baro_alt: the log has no barometer; replaying without baro updates")
     else:
@@ -565,6 +598,7 @@ def replay(
         n_align = log.t <= log.t[0] + noise.baro_align_s
         n_align[: min(2, len(log))] = True
         offset = float(np.median(baro_log[n_align] - log.pos[n_align, 2]))
+        baro_c0 = 1.2533 * noise.baro / math.sqrt(int(n_align.sum()))
         baro = on_clock(baro_log) - offset
         streams.append("baro")
 
@@ -590,24 +624,27 @@ def replay(
         gps_new = new
 
     # --- filter set-up
-    x0 = np.zeros(9)
+    x0 = np.zeros(10)
     x0[:3] = truth[0]
     x0[3:6] = _initial_velocity(log, t[0])
-    ekf = ExtendedKalmanFilter(dim_x=9, dim_z=3)
+    ekf = ExtendedKalmanFilter(dim_x=10, dim_z=3)
     ekf.x = x0
-    ekf.P = np.diag(np.repeat([noise.pos0**2, noise.vel0**2, noise.bias0**2], 3))
+    ekf.P = np.diag(
+        np.r_[np.repeat([noise.pos0**2, noise.vel0**2, noise.bias0**2], 3), baro_c0**2]
+    )
     eye3 = np.eye(3)
-    F = np.eye(9)
-    B = np.zeros((9, 3))
-    Q = np.zeros((9, 9))
+    F = np.eye(10)
+    B = np.zeros((10, 3))
+    Q = np.zeros((10, 10))
     ekf.F, ekf.B, ekf.Q = F, B, Q
-    qa, qb = noise.acc_noise**2, noise.acc_bias_rw**2
+    qa, qb, qc = noise.acc_noise**2, noise.acc_bias_rw**2, noise.baro_drift**2
     last_dt = -1.0
 
-    h_baro = np.zeros((1, 9))
+    h_baro = np.zeros((1, 10))
     h_baro[0, 2] = 1.0
+    h_baro[0, 9] = 1.0
     r_baro = np.array([[noise.baro**2]])
-    h_fix = np.zeros((3, 9))
+    h_fix = np.zeros((3, 10))
     h_fix[:, :3] = eye3
     r_gps = np.diag([noise.gps_h**2, noise.gps_h**2, noise.gps_v**2])
     r_net = np.diag([noise.net_fix_h**2, noise.net_fix_h**2, noise.net_fix_v**2])
@@ -642,9 +679,9 @@ def replay(
         s = np.einsum("ij,jk,ik->i", h, ekf.P, h) + np.diag(r)
         return bool(np.any(y * y > gate * gate * s))
 
-    state = np.empty((m, 9))
+    state = np.empty((m, 10))
     pos = state[:, :3]
-    cov = np.empty((m, 9))
+    cov = np.empty((m, 10))
     fused = np.zeros(m, dtype=bool)
     rejected = np.zeros(m, dtype=bool)
     pending: list[tuple[float, Array, Array]] = []  # (t measured, local fix, R)
@@ -690,6 +727,7 @@ def replay(
                 Q[0:3, 3:6] = Q[3:6, 0:3] = eye3 * (qa * dt**2 / 2)
                 Q[3:6, 3:6] = eye3 * (qa * dt)
                 Q[6:9, 6:9] = eye3 * (qb * dt)
+                Q[9, 9] = qc * dt
                 last_dt = dt
             ekf.predict(u=u_all[k - 1])
 
@@ -746,7 +784,8 @@ def replay(
         pos=state[:, :3].copy(),
         vel=state[:, 3:6].copy(),
         bias=state[:, 6:9].copy(),
-        cov=cov,
+        cov=cov[:, :9].copy(),
+        baro_offset=np.column_stack([state[:, 9], np.sqrt(cov[:, 9])]),
         truth=np.array(truth, dtype=np.float64),
         source=source_name,
         outage=win,
