@@ -144,7 +144,7 @@ def test_gps_tracks_within_its_noise_and_covariance(seed: int) -> None:
     assert res.fix_fused.all() and not res.fix_rejected.any()
     # the residual of the start-up baro alignment is estimated within its uncertainty
     first = log.t <= 0.5
-    c_true = np.median(log.baro_alt[first] - log.pos[first, 2]) - 123.4
+    c_true = 123.4 - np.median(log.baro_alt[first] - log.pos[first, 2])  # z = p_z + c
     c, c_sd = res.baro_offset[-1]
     assert abs(c - c_true) < 3 * c_sd and c_sd < res.baro_offset[0, 1]
     m = res.metrics()
