@@ -154,7 +154,7 @@ def test_gps_tracks_within_its_noise_and_covariance(seed: int) -> None:
 def test_gps_outage_then_recovery() -> None:
     log = flight(seed=3, acc_bias=(0.03, 0.02, 0.0))
     res = replay(log, "gps", outage=(20.0, 40.0), noise=NOISE)
-    inside = (res.t >= 20.0) & (res.t < 40.0)
+    inside = (res.t > 20.0) & (res.t <= 40.0)
     assert not res.fix_fused[inside].any() and res.fix_fused[~inside].all()
     horiz = np.linalg.norm(res.error()[:, :2], axis=1)
     before = float(np.sqrt(np.mean(horiz[res.t < 20.0] ** 2)))
@@ -290,7 +290,7 @@ def test_closed_loop_with_an_accurate_network_tracks() -> None:
     net = FusionNoise(**{**NOISE.__dict__, "net_fix_h": 0.05, "net_fix_v": 0.05})
     res = replay(log, est, outage=(10.0, 50.0), noise=net)
     st = est.last
-    inside = np.flatnonzero((st.t >= 10.0) & (st.t < 50.0))
+    inside = np.flatnonzero((st.t > 10.0) & (st.t <= 50.0))
     assert st.resets == 1 and [k for k, _ in st.calls] == list(range(1, inside[-1] + 1))
     np.testing.assert_array_equal(res.t, st.t)
     # teacher-forced before the outage, the filter's own last position inside
@@ -337,7 +337,7 @@ def test_closed_loop_uses_a_batched_warm_up_when_the_stepper_has_one() -> None:
     est = Warm(sd=0.05)
     plain = replay(log, TruthStub(sd=0.05), outage=(4.0, 6.0), noise=NOISE)
     res = replay(log, est, outage=(4.0, 6.0), noise=NOISE)
-    k0 = int(np.flatnonzero(est.last.t >= 4.0)[0])
+    k0 = int(np.flatnonzero(est.last.t > 4.0)[0])
     assert est.last.warmed == [k0] and est.last.calls[0][0] == k0
     np.testing.assert_array_equal(res.pos, plain.pos)
 

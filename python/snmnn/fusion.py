@@ -317,9 +317,10 @@ class FusionResult:
                 raise ValueError(f"window: expected None, 'outage' or (t0, t1), got {window!r}")
             if self.outage is None:
                 raise ValueError("window='outage': this replay had no outage")
-            window = self.outage
-        t0, t1 = _check_window(window, "window")
-        mask = (self.t >= t0) & (self.t <= t1)
+            mask = (self.t > self.outage[0]) & (self.t <= self.outage[1])
+        else:
+            t0, t1 = _check_window(window, "window")
+            mask = (self.t >= t0) & (self.t <= t1)
         if not mask.any():
             raise ValueError(f"window {window!r}: no sample of the track falls inside it")
         return mask
@@ -328,7 +329,8 @@ class FusionResult:
         """3-D position RMSE, metres: sqrt(mean_k ||pos_k - truth_k||^2).
 
         Args:
-            window: None (whole track), "outage", or (t0, t1) seconds.
+            window: None (whole track), "outage" (the denied samples,
+                ``t0 < t <= t1``), or (t0, t1) seconds (inclusive).
         """
         e = self.error()[self._mask(window)]
         return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
@@ -354,7 +356,7 @@ class FusionResult:
             "streams_used": list(self.streams_used),
         }
         if self.outage is not None:
-            mask = (self.t >= self.outage[0]) & (self.t <= self.outage[1])
+            mask = (self.t > self.outage[0]) & (self.t <= self.outage[1])
             if mask.any():
                 out["rmse_outage"] = self.rmse("outage")
                 out["outage_end_error"] = float(err[np.flatnonzero(mask)[-1]])
@@ -463,8 +465,13 @@ def replay(
             its ground truth), ``None`` (no fix: IMU + baro), or an estimator
             (an object with ``stepper(log)``; closed loop, SPEC §4 ``fused``).
         outage: (t0, t1) seconds of log time without the real GPS, or None.
-            For ``"gps"`` no fix is fused in the window; for an estimator the
-            network's fix replaces GPS in it (None: the whole flight).
+            The samples denied are those with ``t0 < t <= t1``: the fix at
+            ``t0`` is the last one (as in the estimator's ``free`` mode, whose
+            last true position is that of the last sample with
+            ``t <= outage_start``), and the error at ``t1`` is still a
+            dead-reckoned one. For ``"gps"`` no fix is fused in the window; for
+            an estimator the network's fix replaces GPS in it (None: the whole
+            flight).
         projection: how a geodetic fix becomes local metres, "wgs84" or "px4".
         rate_hz: filter rate for ``"gps"``/``None`` (the log is interpolated
             onto a uniform clock; None keeps the log's clock). An estimator
@@ -690,7 +697,7 @@ def replay(
     if win is None:
         denied = np.ones(m, dtype=bool) if stepper is not None else np.zeros(m, dtype=bool)
     else:
-        denied = (t >= win[0]) & (t < win[1])
+        denied = (t > win[0]) & (t <= win[1])
     gps_at = np.zeros(m, dtype=bool) if gps_new is None else gps_new & ~denied
     net_from, net_to = m, 0  # the samples the network is stepped over
     if stepper is not None:
