@@ -301,7 +301,7 @@ def test_closed_loop_with_an_accurate_network_tracks() -> None:
             np.testing.assert_array_equal(prev, st.truth[k - 1])
     assert res.rmse("outage") < 0.05
     assert res.fix_fused[1:].all()
-    assert res.source == "truth-stub"
+    assert res.source == "truth-stub" and res.origin == ORIGIN and res.noise is net
 
 
 def test_closed_loop_with_a_drifting_network_drifts() -> None:
@@ -357,6 +357,19 @@ def test_estimator_sets_the_clock() -> None:
         replay(log, TruthStub(), rate_hz=100.0)
     res = replay(log, TruthStub(), rate_hz=50.0)
     assert len(res.t) == len(log.t[::2])
+
+
+def test_estimator_names_follow_gamma() -> None:
+    class Gamma(TruthStub):
+        name = ""
+
+        def __init__(self, gamma: float | None) -> None:
+            super().__init__()
+            self.gamma = gamma
+
+    log = flight(duration=2.0)
+    assert replay(log, Gamma(1.0)).source == "SN-MNN"
+    assert replay(log, Gamma(None)).source == "MNN"
 
 
 def test_estimator_returning_nan_is_named() -> None:

@@ -109,7 +109,8 @@ Behaviour worth knowing:
   track in, where after a plain GPS outage it is back within half a second.
 * Cost: about 35 us per step on one core, two thirds of it inside filterpy's
   ``predict``/``update`` (a 60 s log replays in ~0.1 s at 50 Hz, ~0.2 s at
-  100 Hz, ~1.1 s at 500 Hz; CPU time, GPS source). Use ``rate_hz`` to run
+  100 Hz, ~1.0 s at 500 Hz; CPU time, GPS source; a 51 s Crazyflie log at
+  506 Hz in 0.9 s). Use ``rate_hz`` to run
   slower than the log: the IMU is averaged over each step, not sampled.
 
 Differences from PX4 EKF2 (the filter the paper replays through, PX4-ECL):
@@ -276,9 +277,12 @@ class FusionResult:
         baro_offset: (M, 2) the barometer's residual offset ``c`` and its
             standard deviation, metres (zeros and the prior if no baro).
         truth: (M, 3) ground-truth position, ENU metres.
-        source: "gps", "none", or the estimator's name.
+        source: "gps", "none", or the estimator's name ("SN-MNN", "MNN", or
+            its ``name`` attribute).
         outage: (t0, t1) seconds of GPS denial, or None.
         projection: "wgs84" or "px4".
+        origin: (lat0 deg, lon0 deg, h0 m) the fixes were converted about.
+        noise: the noise model used.
         streams_used: which of "imu", "baro", "fix" ran.
         warnings: the warning messages issued during the replay.
         fix_fused: (M,) bool, a fix was fused at this sample.
@@ -295,6 +299,8 @@ class FusionResult:
     source: str
     outage: tuple[float, float] | None
     projection: str
+    origin: tuple[float, float, float]
+    noise: FusionNoise
     streams_used: tuple[str, ...]
     warnings: tuple[str, ...]
     fix_fused: NDArray[np.bool_]
@@ -511,7 +517,7 @@ def replay(
         source_name = "none"
     elif callable(getattr(source, "stepper", None)):
         estimator = source
-        source_name = str(getattr(source, "name", None) or type(source).__name__)
+        source_name = _estimator_name(source)
     else:
         raise TypeError(
             f"source: expected 'gps', None or an Estimator (with .stepper(log)), "
@@ -797,11 +803,23 @@ def replay(
         source=source_name,
         outage=win,
         projection=projection,
+        origin=origin,  # type: ignore[arg-type]
+        noise=noise,
         streams_used=tuple(streams),
         warnings=tuple(issued),
         fix_fused=fused,
         fix_rejected=rejected,
     )
+
+
+def _estimator_name(est: Any) -> str:
+    """``est.name`` if set, else "SN-MNN" / "MNN" from its ``gamma``, else the class name."""
+    name = getattr(est, "name", None)
+    if name:
+        return str(name)
+    if hasattr(est, "gamma"):
+        return "MNN" if est.gamma is None else "SN-MNN"
+    return type(est).__name__
 
 
 def _mean_world_accel(log: FlightLog, t: Array) -> Array:
