@@ -135,8 +135,8 @@ Differences from PX4 EKF2 (the filter the paper replays through, PX4-ECL):
   the returning fix forever, as there is no reset); rejected fixes are
   counted in the result.
 * EKF2 takes the measurement noise of a fix from the receiver's reported
-  accuracy (bounded below by ``EKF2_GPS_P_NOISE``); here it is fixed per
-  source. GPS error is modelled white; real GPS error is correlated in time.
+  accuracy (``eph``/``epv``, bounded below by ``EKF2_GPS_P_NOISE``
+  horizontally and 1.5 times it vertically); here it is fixed per source. GPS error is modelled white; real GPS error is correlated in time.
 * EKF2 propagates the covariance with a 24-state symbolic Jacobian at about
   100 Hz; here ``F`` is exact for this linear model and the filter runs at the
   log's (or ``rate_hz``'s, or the estimator's) rate.
@@ -497,8 +497,9 @@ def replay(
         ValueError: unknown source string or projection, an outage with
             ``t1 <= t0``, a log without ``acc``, a bad rate, latency or origin,
             or an estimator returning a non-finite or wrongly shaped position.
-        TypeError: a source that is neither a string, None nor an estimator;
-            ``noise`` not a :class:`FusionNoise`.
+        TypeError: ``log`` not a FlightLog; a source that is neither a string,
+            None nor an estimator; ``noise`` not a :class:`FusionNoise`.
+        FloatingPointError: the filter's state became non-finite.
     """
     if not isinstance(log, FlightLog):
         raise TypeError(f"log: expected a snmnn.FlightLog, got {type(log).__name__}")
