@@ -127,8 +127,9 @@ class _Stepper:
 # ------------------------------------------------------------------ GPS source
 
 
-def test_gps_tracks_within_its_noise_and_covariance() -> None:
-    log = flight(seed=1)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_gps_tracks_within_its_noise_and_covariance(seed: int) -> None:
+    log = flight(seed=seed)
     res = replay(log, "gps", noise=NOISE)
     assert res.streams_used == ("imu", "baro", "fix")
     assert res.pos.shape == res.vel.shape == res.truth.shape == (len(log), 3)
@@ -141,6 +142,11 @@ def test_gps_tracks_within_its_noise_and_covariance() -> None:
     z = np.sqrt(np.mean((e / s) ** 2, axis=0))
     assert np.all((z > 0.4) & (z < 1.6)), z
     assert res.fix_fused.all() and not res.fix_rejected.any()
+    # the residual of the start-up baro alignment is estimated within its uncertainty
+    first = log.t <= 0.5
+    c_true = 123.4 - np.median(log.baro_alt[first] - log.pos[first, 2])  # z = p_z + c
+    c, c_sd = res.baro_offset[-1]
+    assert abs(c - c_true) < 3 * c_sd and c_sd < res.baro_offset[0, 1]
     m = res.metrics()
     assert m["rmse"] == pytest.approx(res.rmse()) and m["fixes_fused"] == len(log)
 
@@ -295,7 +301,7 @@ def test_closed_loop_with_an_accurate_network_tracks() -> None:
             np.testing.assert_array_equal(prev, st.truth[k - 1])
     assert res.rmse("outage") < 0.05
     assert res.fix_fused[1:].all()
-    assert res.source == "truth-stub"
+    assert res.source == "truth-stub" and res.origin == ORIGIN and res.noise is net
 
 
 def test_closed_loop_with_a_drifting_network_drifts() -> None:
@@ -351,6 +357,19 @@ def test_estimator_sets_the_clock() -> None:
         replay(log, TruthStub(), rate_hz=100.0)
     res = replay(log, TruthStub(), rate_hz=50.0)
     assert len(res.t) == len(log.t[::2])
+
+
+def test_estimator_names_follow_gamma() -> None:
+    class Gamma(TruthStub):
+        name = ""
+
+        def __init__(self, gamma: float | None) -> None:
+            super().__init__()
+            self.gamma = gamma
+
+    log = flight(duration=2.0)
+    assert replay(log, Gamma(1.0)).source == "SN-MNN"
+    assert replay(log, Gamma(None)).source == "MNN"
 
 
 def test_estimator_returning_nan_is_named() -> None:
