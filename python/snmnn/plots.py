@@ -19,22 +19,10 @@ from matplotlib.figure import Figure
 
 __all__ = ["plot_error", "plot_gamma_sweep", "plot_loss", "plot_trajectory", "save"]
 
-#: Colours by series name, so the same estimator looks the same everywhere.
-_COLOURS = {
-    "truth": "black",
-    "SN-MNN": "tab:blue",
-    "MNN": "tab:red",
-    "fused": "tab:green",
-    "physics": "tab:purple",
-    "hold": "tab:gray",
-}
-
-
 def _colour(name: str, i: int) -> str:
-    for key, c in _COLOURS.items():
-        if name.startswith(key):
-            return c
-    return f"C{i % 10}"
+    """Black for the truth; the default colour cycle, in order, for the rest
+    (so every series of a figure has its own colour)."""
+    return "black" if name == "truth" else f"C{i % 10}"
 
 
 def _figure(width: float, height: float) -> Figure:
@@ -91,7 +79,7 @@ def plot_trajectory(truth: np.ndarray, estimates: Mapping[str, np.ndarray], *,
     ax2 = fig.add_subplot(1, 2, 2)
     series = {"truth": truth, **{k: np.asarray(v, dtype=float) for k, v in estimates.items()}}
     for i, (name, p) in enumerate(series.items()):
-        style = {"color": _colour(name, i), "lw": 2.0 if name == "truth" else 1.2,
+        style = {"color": _colour(name, i - 1), "lw": 2.0 if name == "truth" else 1.2,
                  "ls": "-" if name == "truth" else "--", "label": name}
         ax3.plot(p[:, 0], p[:, 1], p[:, 2], **style)
         ax2.plot(p[:, 0], p[:, 1], **style)
