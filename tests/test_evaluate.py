@@ -205,6 +205,9 @@ def test_compare_end_to_end(tiny, tmp_path, monkeypatch) -> None:
 
     md = cmp.to_markdown()
     assert "| physics dead reckoning | free |" in md and "2s end (m) [n=6]" in md
+    short = cmp.to_markdown(compact=True)
+    assert short.splitlines()[0].count("|") == 4 + len(cmp.windows) and "2s RMSE" not in short
+    assert f"| hold | free | {hold.rmse_3d:.4f} | {hold.windows[2.0].end_error:.4f} |" in short
     text = cmp.to_csv(tmp_path / "table.csv")
     assert (tmp_path / "table.csv").read_text() == text
     rows = list(csv.DictReader(io.StringIO(text)))

@@ -354,21 +354,31 @@ class Comparison:
             out.append(d)
         return out
 
-    def to_markdown(self) -> str:
-        """A Markdown table: RMSEs and window errors in metres, drift in %."""
-        head = ["name", "mode", "RMSE 3-D (m)", "x (m)", "y (m)", "z (m)"]
+    def to_markdown(self, compact: bool = False) -> str:
+        """A Markdown table: RMSEs and window errors in metres, drift in %.
+
+        Args:
+            compact: only the 3-D RMSE and each window's mean end error.
+        """
+        head = ["name", "mode", "RMSE 3-D (m)"] + ([] if compact else ["x (m)", "y (m)", "z (m)"])
         for w in self.windows:
             n = max((r.windows[float(w)].n_windows for r in self.rows if float(w) in r.windows),
                     default=0)
             lab = _wlabel(w)
-            head += [f"{lab} end (m) [n={n}]", f"{lab} RMSE (m)", f"{lab} drift (%)"]
+            head += [f"{lab} end (m) [n={n}]"]
+            if not compact:
+                head += [f"{lab} RMSE (m)", f"{lab} drift (%)"]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for r in self.rows:
-            cells = [r.name, r.mode] + [_fmt(v, 4) for v in (r.rmse_3d, r.rmse_x, r.rmse_y, r.rmse_z)]
+            rm = (r.rmse_3d,) if compact else (r.rmse_3d, r.rmse_x, r.rmse_y, r.rmse_z)
+            cells = [r.name, r.mode] + [_fmt(v, 4) for v in rm]
             for w in self.windows:
                 s = r.windows.get(float(w))
-                cells += ([_fmt(s.end_error, 4), _fmt(s.rmse, 4), _fmt(s.drift_pct, 1)] if s
-                          else ["-", "-", "-"])
+                if compact:
+                    cells += [_fmt(s.end_error, 4) if s else "-"]
+                else:
+                    cells += ([_fmt(s.end_error, 4), _fmt(s.rmse, 4), _fmt(s.drift_pct, 1)] if s
+                              else ["-", "-", "-"])
             lines.append("| " + " | ".join(cells) + " |")
         note = (f"\n{self.n_test_flights} test flight(s) at {self.rate_hz:g} Hz; windows tiled back to "
                 f"back after a {self.warmup_s:g} s warm-up; n = windows per length.")
