@@ -155,6 +155,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 
 from snmnn import geodesy
+from snmnn.features import rotation_matrices
 from snmnn.logs import FlightLog
 
 __all__ = [
@@ -416,22 +417,6 @@ def local_from_fix(
     raise ValueError(f"projection: expected one of {PROJECTIONS}, got {projection!r}")
 
 
-def _rotations(quat: Array) -> Array:
-    """(N, 3, 3) rotation matrices body -> world from (N, 4) unit quaternions (w, x, y, z)."""
-    w, x, y, z = quat.T
-    r = np.empty((quat.shape[0], 3, 3))
-    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    r[:, 0, 1] = 2 * (x * y - w * z)
-    r[:, 0, 2] = 2 * (x * z + w * y)
-    r[:, 1, 0] = 2 * (x * y + w * z)
-    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    r[:, 1, 2] = 2 * (y * z - w * x)
-    r[:, 2, 0] = 2 * (x * z - w * y)
-    r[:, 2, 1] = 2 * (y * z + w * x)
-    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return r
-
-
 def _interp(t_new: Array, t: Array, arr: Array) -> Array:
     if arr.ndim == 1:
         return np.interp(t_new, t, arr)
@@ -684,7 +669,7 @@ def _replay(
     if resample:
         quat = quat / np.linalg.norm(quat, axis=1, keepdims=True)
     m = t.shape[0]
-    rot = _rotations(quat)
+    rot = rotation_matrices(quat)
     u_all = _mean_world_accel(log, t)
 
     streams = ["imu"]
@@ -943,7 +928,7 @@ def _mean_world_accel(log: FlightLog, t: Array) -> Array:
     downsamples its IMU), so running the filter slower than the log does not
     alias the IMU.
     """
-    u = np.einsum("nij,nj->ni", _rotations(log.quat), log.acc)
+    u = np.einsum("nij,nj->ni", rotation_matrices(log.quat), log.acc)
     u[:, 2] -= GRAVITY
     steps = np.diff(log.t)[:, None]
     integral = np.vstack([np.zeros((1, 3)), np.cumsum(0.5 * (u[1:] + u[:-1]) * steps, axis=0)])
