@@ -183,6 +183,8 @@ def test_bad_arguments():
         SNMNN(norm="spectral")
     with pytest.raises(ValueError, match="hidden"):
         SNMNN(hidden=[0])
+    with pytest.raises(ValueError, match="weights"):
+        SNMNN(n_inputs=100_000, hidden=[100_000])  # would need 160 GB
     with pytest.raises(ValueError, match="n_inputs"):
         SNMNN(n_inputs=0)
     with pytest.raises(ValueError, match=r"\(5,\)"):

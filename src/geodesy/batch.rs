@@ -366,7 +366,10 @@ fn projection(lat0: f64, lon0: f64, unit: AngleUnit) -> Result<MapProjection> {
     check_scalar("lat0", lat0)?;
     check_scalar("lon0", lon0)?;
     check_latitude("lat0", lat0, unit)?;
-    Ok(MapProjection::new(unit.unit_to_rad(lat0), unit.unit_to_rad(lon0)))
+    Ok(MapProjection::new(
+        unit.unit_to_rad(lat0),
+        unit.unit_to_rad(lon0),
+    ))
 }
 
 fn check_scalar(name: &str, value: f64) -> Result<()> {

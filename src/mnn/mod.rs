@@ -37,6 +37,9 @@ pub const INIT_POWER_ITERATIONS: usize = 15;
 /// iterates on until the estimate is stationary to 1e-13 (typically a few
 /// hundred steps, once); every later update uses `power_iterations` steps.
 pub const INIT_MAX_POWER_ITERATIONS: usize = 5000;
+/// Largest number of weights (all W and Q) a network may have: 50 million
+/// (400 MB of float64, 100,000 times the paper's 11-100-3 network).
+pub const MAX_WEIGHTS: usize = 50_000_000;
 
 /// Whether this CPU can run the AVX2 build of the hot loops.
 pub(crate) fn simd_available() -> bool {
@@ -117,7 +120,24 @@ impl MnnConfig {
         if self.power_iterations == 0 {
             return Err(Error::invalid("power_iterations", "must be >= 1"));
         }
-        Ok(())
+        // W and Q of every layer: refuse sizes whose allocation would abort the
+        // process instead of raising an error
+        let sizes = self.sizes();
+        let weights = sizes.windows(2).try_fold(0usize, |acc, w| {
+            w[0].checked_mul(w[1])
+                .and_then(|n| n.checked_mul(2))
+                .and_then(|n| acc.checked_add(n))
+        });
+        match weights {
+            Some(n) if n <= MAX_WEIGHTS => Ok(()),
+            _ => Err(Error::invalid(
+                "hidden",
+                format!(
+                    "layer sizes {sizes:?} need more than {MAX_WEIGHTS} weights; \
+                     this network is far larger than the method needs"
+                ),
+            )),
+        }
     }
 }
 
