@@ -9,6 +9,8 @@ from snmnn.sim import simulate
 from snmnn.sweep import sweep
 
 __all__ = [
+    "demo",
+    "plots",
     "SNMNN",
     "Estimator",
     "FlightLog",
@@ -24,3 +26,12 @@ __all__ = [
     "sweep",
     "write_tlog",
 ]
+
+
+def __getattr__(name: str) -> object:
+    # matplotlib is imported only when the figures are used
+    if name in ("plots", "demo"):
+        import importlib
+
+        return importlib.import_module(f"snmnn.{name}")
+    raise AttributeError(f"module 'snmnn' has no attribute {name!r}")

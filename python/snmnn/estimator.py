@@ -295,6 +295,14 @@ class Estimator:
         """Mean squared error (standardised units) of every epoch trained so far."""
         return list(self.net.history)
 
+    def spectral_norms(self) -> dict[str, float]:
+        """Exact spectral norms of the network's matrices (see :meth:`SNMNN.spectral_norms`)."""
+        return self.net.spectral_norms()
+
+    def lipschitz_bound(self) -> float:
+        """The network's Lipschitz bound in standardised units (see :meth:`SNMNN.lipschitz_bound`)."""
+        return self.net.lipschitz_bound()
+
     def __repr__(self) -> str:
         c = self.config
         return (f"Estimator(gamma={c['gamma']}, hidden={c['hidden']}, features={c['features']!r}, "

@@ -113,7 +113,8 @@ def load_log(path: str | os.PathLike[str], **opts: Any) -> FlightLog:
         return loaders[fmt](path, **opts)
     except LogError:
         raise
-    except (MemoryError, KeyboardInterrupt):
+    except (MemoryError, KeyboardInterrupt, Warning):
+        # a warning turned into an error (-W error) is the caller's choice, not a corrupt file
         raise
     except Exception as exc:  # any other failure inside a decoder is a corrupt file
         raise LogError(f"{os.fspath(path)}: cannot decode as {fmt} ({type(exc).__name__}: {exc})") from exc
