@@ -9,18 +9,18 @@ from snmnn.sim import simulate
 from snmnn.sweep import sweep
 
 __all__ = [
-    "demo",
-    "plots",
     "SNMNN",
     "Estimator",
     "FlightLog",
     "LogError",
     "TrainingError",
     "__version__",
+    "demo",
     "evaluate",
     "fusion",
     "geodesy",
     "load_log",
+    "plots",
     "simulate",
     "split_flights",
     "sweep",
