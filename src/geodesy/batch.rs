@@ -4,6 +4,7 @@
 use std::f64::consts::FRAC_PI_2;
 
 use super::ecef::{outside_evolute, sphere_to_geodetic};
+use super::kernels::Lanes;
 use super::{ecef_to_geodetic, geodetic_to_ecef, Ellipsoid, LocalFrame, MapProjection};
 use super::{enu_to_ned, ned_to_enu};
 use crate::error::{Error, Result};
@@ -11,6 +12,11 @@ use crate::error::{Error, Result};
 /// Largest accepted ECEF coordinate magnitude, metres (1e20 m, far beyond any
 /// orbit). Above it the squares inside the closed-form inverse lose range.
 pub const MAX_ECEF: f64 = 1e20;
+
+/// Points per step of the batch loops: eight AVX2 (four AVX-512) vectors'
+/// worth, so that independent chains of divisions and square roots overlap
+/// (measured: 4 lanes 90 ns/point, 8: 65, 16: 46, 32: 42, 64: 42 with AVX2).
+const LANES: usize = 32;
 
 /// Below this many points a conversion runs on the calling thread only.
 const PARALLEL_MIN_POINTS: usize = 65_536;
@@ -213,6 +219,27 @@ impl Conversion {
     /// [-90, 90] deg for geodetic input, ECEF coordinates below [`MAX_ECEF`].
     /// `name` is the argument's name for the error message.
     pub fn check(&self, name: &str, input: &[[f64; 3]]) -> Result<()> {
+        // One branch-free pass for the common case of valid input (NaN fails
+        // every comparison); the precise error is looked for only on failure.
+        let all_ok = if self.transform.input_is_geodetic() {
+            let limit = self.unit.quarter_turn();
+            input.iter().fold(true, |ok, p| {
+                ok & (p[0].abs() <= limit) & p[1].is_finite() & p[2].is_finite()
+            })
+        } else {
+            let limit = if self.transform.input_is_ecef() {
+                MAX_ECEF
+            } else {
+                f64::MAX
+            };
+            input
+                .as_flattened()
+                .iter()
+                .fold(true, |ok, v| ok & (v.abs() <= limit))
+        };
+        if all_ok {
+            return Ok(());
+        }
         for (row, p) in input.iter().enumerate() {
             if let Some(col) = p.iter().position(|v| !v.is_finite()) {
                 return Err(Error::NonFinite {
@@ -366,7 +393,10 @@ fn projection(lat0: f64, lon0: f64, unit: AngleUnit) -> Result<MapProjection> {
     check_scalar("lat0", lat0)?;
     check_scalar("lon0", lon0)?;
     check_latitude("lat0", lat0, unit)?;
-    Ok(MapProjection::new(unit.unit_to_rad(lat0), unit.unit_to_rad(lon0)))
+    Ok(MapProjection::new(
+        unit.unit_to_rad(lat0),
+        unit.unit_to_rad(lon0),
+    ))
 }
 
 fn check_scalar(name: &str, value: f64) -> Result<()> {
@@ -411,10 +441,21 @@ fn check_latitude_row(name: &str, row: usize, lat: f64, unit: AngleUnit) -> Resu
 
 /// A per-point conversion for [`par_map`]: `fast` returns the value and
 /// whether it is valid; where it is not, `slow` gives it. `fast` is inlined
-/// into a loop that takes four points at a time, so it should be branch-free.
+/// into a loop that takes [`LANES`] points at a time, so it should be branch-free.
 trait Kernel<const N: usize, const M: usize>: Sync {
     fn fast(&self, p: [f64; N]) -> ([f64; M], bool);
     fn slow(&self, p: [f64; N]) -> [f64; M];
+
+    /// `fast` on [`LANES`] points at once (by default one after the other).
+    #[inline(always)]
+    fn fast_lanes(&self, p: &[[f64; N]; LANES]) -> ([[f64; M]; LANES], [bool; LANES]) {
+        let mut out = [[0.0; M]; LANES];
+        let mut ok = [false; LANES];
+        for ((o, k), q) in out.iter_mut().zip(ok.iter_mut()).zip(p) {
+            (*o, *k) = self.fast(*q);
+        }
+        (out, ok)
+    }
 }
 
 /// A closure as a [`Kernel`] with no slow path.
@@ -488,6 +529,23 @@ impl<P: ToEcef> Kernel<3, 3> for ToGeodetic<P> {
         let g = ecef_to_geodetic(x, y, z, &self.ell);
         [g[0] * self.unit_per_rad, g[1] * self.unit_per_rad, g[2]]
     }
+
+    /// The points in the lanes of [`Lanes`] values.
+    #[inline(always)]
+    fn fast_lanes(&self, p: &[[f64; 3]; LANES]) -> ([[f64; 3]; LANES], [bool; LANES]) {
+        let (mut x, mut y, mut z) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+        for (((xi, yi), zi), q) in x.iter_mut().zip(y.iter_mut()).zip(z.iter_mut()).zip(p) {
+            [*xi, *yi, *zi] = self.to_ecef.to_ecef(*q);
+        }
+        let ([lat, lon, h], ok) =
+            outside_evolute(Lanes(x), Lanes(y), Lanes(z), self.ell.a, self.ell.e2());
+        let s = self.unit_per_rad;
+        let mut out = [[0.0; 3]; LANES];
+        for (((o, la), lo), hi) in out.iter_mut().zip(lat.0).zip(lon.0).zip(h.0) {
+            *o = [la * s, lo * s, hi];
+        }
+        (out, ok)
+    }
 }
 
 /// `to_ecef`, then ECEF -> geodetic on a sphere.
@@ -511,8 +569,8 @@ impl<P: ToEcef> Kernel<3, 3> for Sphere<P> {
     }
 }
 
-/// [`map4`], compiled for AVX2 and FMA when the CPU has them (the products of
-/// the double-double arithmetic become single instructions and the four
+/// [`map_lanes`], compiled for AVX2 and FMA when the CPU has them (the products of
+/// the double-double arithmetic become single instructions and the
 /// points can share vector registers).
 fn serial_map<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
@@ -520,42 +578,56 @@ fn serial_map<const N: usize, const M: usize, K: Kernel<N, M>>(
     kernel: &K,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports AVX2 and FMA, checked just above.
-        unsafe { map4_avx2_fma(input, out, kernel) };
-        return;
+    {
+        use std::arch::is_x86_feature_detected as has;
+        if has!("avx512f") && has!("avx2") && has!("fma") {
+            // SAFETY: the CPU supports AVX-512F, AVX2 and FMA, checked just above.
+            unsafe { map_lanes_avx512(input, out, kernel) };
+            return;
+        }
+        if has!("avx2") && has!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            unsafe { map_lanes_avx2_fma(input, out, kernel) };
+            return;
+        }
     }
-    map4(input, out, kernel);
+    map_lanes(input, out, kernel);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn map_lanes_avx512<const N: usize, const M: usize, K: Kernel<N, M>>(
+    input: &[[f64; N]],
+    out: &mut [[f64; M]],
+    kernel: &K,
+) {
+    map_lanes(input, out, kernel);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn map4_avx2_fma<const N: usize, const M: usize, K: Kernel<N, M>>(
+fn map_lanes_avx2_fma<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     kernel: &K,
 ) {
-    map4(input, out, kernel);
+    map_lanes(input, out, kernel);
 }
 
-/// `out[i] = kernel(input[i])`, four points at a time so that their
-/// independent chains of divisions and square roots overlap.
+/// `out[i] = kernel(input[i])`, [`LANES`] points at a time.
 #[inline(always)]
-fn map4<const N: usize, const M: usize, K: Kernel<N, M>>(
+fn map_lanes<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     kernel: &K,
 ) {
-    let (in4, in_rest) = input.as_chunks::<4>();
-    let (out4, out_rest) = out.as_chunks_mut::<4>();
-    for (o, p) in out4.iter_mut().zip(in4) {
-        let (r0, k0) = kernel.fast(p[0]);
-        let (r1, k1) = kernel.fast(p[1]);
-        let (r2, k2) = kernel.fast(p[2]);
-        let (r3, k3) = kernel.fast(p[3]);
-        *o = [r0, r1, r2, r3];
-        if !(k0 && k1 && k2 && k3) {
-            for ((oi, pi), ki) in o.iter_mut().zip(p).zip([k0, k1, k2, k3]) {
+    let (in_l, in_rest) = input.as_chunks::<LANES>();
+    let (out_l, out_rest) = out.as_chunks_mut::<LANES>();
+    for (o, p) in out_l.iter_mut().zip(in_l) {
+        let (r, k) = kernel.fast_lanes(p);
+        *o = r;
+        if !k.iter().all(|&ki| ki) {
+            for ((oi, pi), ki) in o.iter_mut().zip(p).zip(k) {
                 if !ki {
                     *oi = kernel.slow(*pi);
                 }

@@ -3,7 +3,7 @@
 use std::f64::consts::FRAC_PI_6;
 
 use super::kernels::{
-    atan2, atan_unit, div_f_dd, inv_cbrt_pos, two_prod, unit_sin_cos, CBRT_MAX, CBRT_MIN,
+    atan2, atan_unit, div_f_dd, inv_cbrt_pos, two_prod, unit_sin_cos, Real, CBRT_MAX, CBRT_MIN,
 };
 use super::Ellipsoid;
 
@@ -78,44 +78,48 @@ pub(crate) fn sphere_to_geodetic(x: f64, y: f64, z: f64, a: f64) -> [f64; 3] {
 /// disc, or so far out that the cube root leaves its range); the values are
 /// then meaningless and [`near_centre`] must be used.
 #[inline(always)]
-pub(crate) fn outside_evolute(x: f64, y: f64, z: f64, a: f64, e2: f64) -> ([f64; 3], bool) {
+pub(crate) fn outside_evolute<T: Real>(x: T, y: T, z: T, a: f64, e2: f64) -> ([T; 3], T::Mask) {
+    let k = T::splat;
     let e4 = e2 * e2;
-    let inv_a = 1.0 / a;
+    let inv_a = k(1.0 / a);
     let (xa, ya, za) = (x * inv_a, y * inv_a, z * inv_a);
     let p = xa * xa + ya * ya;
-    let q = (1.0 - e2) * za * za;
-    let r = (p + q - e4) * (1.0 / 6.0);
-    let s = e4 * p * q;
-    let evolute = 8.0 * r * r * r + s;
+    let q = k(1.0 - e2) * za * za;
+    let r = (p + q - k(e4)) * k(1.0 / 6.0);
+    let s = k(e4) * p * q;
+    let evolute = k(8.0) * r * r * r + s;
     let c = evolute.sqrt() + s.sqrt();
-    let ok = evolute > 0.0 && c > CBRT_MIN && c < CBRT_MAX;
+    let ok = T::and(
+        evolute.gt(k(0.0)),
+        T::and(c.gt(k(CBRT_MIN)), c.lt(k(CBRT_MAX))),
+    );
     // l = cbrt(c), and 1 / l without a division.
     let inv_l = inv_cbrt_pos(c);
     let l = c * inv_l * inv_l;
     let m = l + r * inv_l;
-    let u = 1.5 * r * r * inv_l * inv_l + 0.5 * m * m;
+    let u = k(1.5) * r * r * inv_l * inv_l + k(0.5) * m * m;
     (finish(x, y, z, a, e2, u, q), ok)
 }
 
 /// From Vermeille's `u` (and `q`) to `[lat, lon, h]`: shared by both cases.
 #[inline(always)]
-fn finish(x: f64, y: f64, z: f64, a: f64, e2: f64, u: f64, q: f64) -> [f64; 3] {
-    let e4 = e2 * e2;
-    let v = (u * u + e4 * q).sqrt();
-    let w = e2 * (u + v - q) / (2.0 * v);
+fn finish<T: Real>(x: T, y: T, z: T, a: f64, e2: f64, u: T, q: T) -> [T; 3] {
+    let c = T::splat;
+    let v = (u * u + c(e2 * e2) * q).sqrt();
+    let w = c(e2) * (u + v - q) / (c(2.0) * v);
     let k = (u + v) / ((w * w + u + v).sqrt() + w);
     let rho_dd = two_prod(x, x).add(two_prod(y, y)).sqrt();
-    let d = k * rho_dd.value() / (k + e2);
+    let d = k * rho_dd.value() / (k + c(e2));
     let l = (d * d + z * z).sqrt();
     // The paper's lat = 2 atan(Z / (D + sqrt(D^2 + Z^2))); |Z / (D + L)| <= 1.
-    let lat = 2.0 * atan_unit(z / (d + l));
+    let lat = c(2.0) * atan_unit(z / (d + l));
     // h = (rho D + Z^2 - a sqrt(D^2 + (1 - e^2) Z^2)) / L, see ecef_to_geodetic.
     let z2 = two_prod(z, z);
     let m = two_prod(d, d)
         .add(z2)
-        .add(z2.mul_f(e2).neg())
+        .add(z2.mul_f(c(e2)).neg())
         .sqrt()
-        .mul_f(a);
+        .mul_f(c(a));
     let num = rho_dd.mul_f(d).add(z2).add(m.neg());
     [lat, atan2(y, x), num.value() / l]
 }

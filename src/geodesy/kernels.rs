@@ -1,26 +1,231 @@
-//! Numerical kernels of the conversions: double-double arithmetic (error-free
-//! transformations; products by fused multiply-add, which is exact, so the
-//! results do not depend on the platform) and inlinable, branch-free `atan2`
-//! and inverse cube root, which keep the per-point loop of the ECEF ->
-//! geodetic path free of libm calls.
+//! Numerical kernels of the conversions, written once over [`Real`]: plain
+//! `f64` for the scalar functions and [`Lanes`] (several points in the lanes
+//! of one value, which the compiler turns into AVX2 instructions in the batch
+//! loop) for the vectorised ones. Both give bit-identical results: every
+//! operation is a correctly rounded IEEE operation or a select.
+//!
+//! * double-double arithmetic (error-free transformations; products by fused
+//!   multiply-add, which is exact, so results do not depend on the platform);
+//! * branch-free `atan2` and inverse cube root, which keep the per-point ECEF
+//!   -> geodetic path free of libm calls.
 
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+/// A floating-point value or a vector of them, with lane-wise operations.
+pub(crate) trait Real:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+{
+    /// Per-lane booleans.
+    type Mask: Copy;
+    fn splat(v: f64) -> Self;
+    fn sqrt(self) -> Self;
+    /// `self * b + c` with one rounding.
+    fn mul_add(self, b: Self, c: Self) -> Self;
+    fn abs(self) -> Self;
+    /// `|self|` with the sign of `sign` (also for zeros).
+    fn copysign(self, sign: Self) -> Self;
+    fn gt(self, other: Self) -> Self::Mask;
+    fn lt(self, other: Self) -> Self::Mask;
+    fn eq(self, other: Self) -> Self::Mask;
+    fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    /// `a` where `mask`, else `b`.
+    fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
+    /// `x^(-1/3)` to 3.5 %, from the bits (positive normal `x`).
+    fn inv_cbrt_guess(self) -> Self;
+}
+
+impl Real for f64 {
+    type Mask = bool;
+    #[inline(always)]
+    fn splat(v: f64) -> f64 {
+        v
+    }
+    #[inline(always)]
+    fn sqrt(self) -> f64 {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn mul_add(self, b: f64, c: f64) -> f64 {
+        f64::mul_add(self, b, c)
+    }
+    #[inline(always)]
+    fn abs(self) -> f64 {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn copysign(self, sign: f64) -> f64 {
+        f64::copysign(self, sign)
+    }
+    #[inline(always)]
+    fn gt(self, other: f64) -> bool {
+        self > other
+    }
+    #[inline(always)]
+    fn lt(self, other: f64) -> bool {
+        self < other
+    }
+    #[inline(always)]
+    fn eq(self, other: f64) -> bool {
+        self == other
+    }
+    #[inline(always)]
+    fn and(a: bool, b: bool) -> bool {
+        a & b
+    }
+    #[inline(always)]
+    fn select(mask: bool, a: f64, b: f64) -> f64 {
+        if mask {
+            a
+        } else {
+            b
+        }
+    }
+    #[inline(always)]
+    fn inv_cbrt_guess(self) -> f64 {
+        f64::from_bits(0x553E_F0FF_289D_D796_u64.wrapping_sub(self.to_bits() / 3))
+    }
+}
+
+/// `L` `f64` lanes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Lanes<const L: usize>(pub [f64; L]);
+
+impl<const L: usize> Lanes<L> {
+    #[inline(always)]
+    fn map(self, f: impl Fn(f64) -> f64) -> Self {
+        let mut r = self.0;
+        for x in r.iter_mut() {
+            *x = f(*x);
+        }
+        Lanes(r)
+    }
+
+    #[inline(always)]
+    fn zip(self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        let mut r = self.0;
+        for (x, y) in r.iter_mut().zip(o.0) {
+            *x = f(*x, y);
+        }
+        Lanes(r)
+    }
+
+    #[inline(always)]
+    fn test(self, o: Self, f: impl Fn(f64, f64) -> bool) -> [bool; L] {
+        let mut r = [false; L];
+        for ((m, x), y) in r.iter_mut().zip(self.0).zip(o.0) {
+            *m = f(x, y);
+        }
+        r
+    }
+}
+
+macro_rules! lane_op {
+    ($tr:ident, $m:ident, $op:tt) => {
+        impl<const L: usize> $tr for Lanes<L> {
+            type Output = Self;
+            #[inline(always)]
+            fn $m(self, o: Self) -> Self {
+                self.zip(o, |a, b| a $op b)
+            }
+        }
+    };
+}
+lane_op!(Add, add, +);
+lane_op!(Sub, sub, -);
+lane_op!(Mul, mul, *);
+lane_op!(Div, div, /);
+
+impl<const L: usize> Neg for Lanes<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        self.map(|a| -a)
+    }
+}
+
+impl<const L: usize> Real for Lanes<L> {
+    type Mask = [bool; L];
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        Lanes([v; L])
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        self.map(f64::sqrt)
+    }
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        let mut r = self.0;
+        for ((x, y), z) in r.iter_mut().zip(b.0).zip(c.0) {
+            *x = x.mul_add(y, z);
+        }
+        Lanes(r)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        self.map(f64::abs)
+    }
+    #[inline(always)]
+    fn copysign(self, sign: Self) -> Self {
+        self.zip(sign, f64::copysign)
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> [bool; L] {
+        self.test(o, |a, b| a > b)
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> [bool; L] {
+        self.test(o, |a, b| a < b)
+    }
+    #[inline(always)]
+    fn eq(self, o: Self) -> [bool; L] {
+        self.test(o, |a, b| a == b)
+    }
+    #[inline(always)]
+    fn and(a: [bool; L], b: [bool; L]) -> [bool; L] {
+        let mut r = a;
+        for (x, y) in r.iter_mut().zip(b) {
+            *x &= y;
+        }
+        r
+    }
+    #[inline(always)]
+    fn select(mask: [bool; L], a: Self, b: Self) -> Self {
+        let mut r = b.0;
+        for ((x, y), m) in r.iter_mut().zip(a.0).zip(mask) {
+            if m {
+                *x = y;
+            }
+        }
+        Lanes(r)
+    }
+    #[inline(always)]
+    fn inv_cbrt_guess(self) -> Self {
+        self.map(<f64 as Real>::inv_cbrt_guess)
+    }
+}
 
 /// A double-double number `hi + lo` with `|lo| <= ulp(hi) / 2`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Dd {
-    pub hi: f64,
-    pub lo: f64,
+pub(crate) struct Dd<T = f64> {
+    pub hi: T,
+    pub lo: T,
 }
 
-impl Dd {
+impl<T: Real> Dd<T> {
     #[inline(always)]
-    pub fn value(self) -> f64 {
+    pub fn value(self) -> T {
         self.hi + self.lo
     }
 
     #[inline(always)]
-    pub fn neg(self) -> Dd {
+    pub fn neg(self) -> Dd<T> {
         Dd {
             hi: -self.hi,
             lo: -self.lo,
@@ -28,45 +233,44 @@ impl Dd {
     }
 
     #[inline(always)]
-    pub fn add(self, other: Dd) -> Dd {
+    pub fn add(self, other: Dd<T>) -> Dd<T> {
         let s = two_sum(self.hi, other.hi);
         fast_two_sum(s.hi, s.lo + self.lo + other.lo)
     }
 
     #[inline(always)]
-    pub fn add_f(self, b: f64) -> Dd {
+    pub fn add_f(self, b: T) -> Dd<T> {
         let s = two_sum(self.hi, b);
         fast_two_sum(s.hi, s.lo + self.lo)
     }
 
     #[inline(always)]
-    pub fn mul_f(self, b: f64) -> Dd {
+    pub fn mul_f(self, b: T) -> Dd<T> {
         let p = two_prod(self.hi, b);
         fast_two_sum(p.hi, p.lo + self.lo * b)
     }
 
     #[inline(always)]
-    pub fn mul(self, other: Dd) -> Dd {
+    pub fn mul(self, other: Dd<T>) -> Dd<T> {
         let p = two_prod(self.hi, other.hi);
         fast_two_sum(p.hi, p.lo + (self.hi * other.lo + self.lo * other.hi))
     }
 
     /// Square root; `self` must be >= 0.
     #[inline(always)]
-    pub fn sqrt(self) -> Dd {
+    pub fn sqrt(self) -> Dd<T> {
         let r = self.hi.sqrt();
-        if r == 0.0 {
-            return Dd { hi: 0.0, lo: 0.0 };
-        }
         let p = two_prod(r, r);
         let d = ((self.hi - p.hi) - p.lo) + self.lo;
-        fast_two_sum(r, d / (2.0 * r))
+        let zero = T::splat(0.0);
+        let corr = T::select(r.eq(zero), zero, d / (T::splat(2.0) * r));
+        fast_two_sum(r, corr)
     }
 }
 
 /// `a / y` in double-double; `y` must be non-zero.
 #[inline(always)]
-pub(crate) fn div_f_dd(a: f64, y: Dd) -> Dd {
+pub(crate) fn div_f_dd<T: Real>(a: T, y: Dd<T>) -> Dd<T> {
     let q1 = a / y.hi;
     let p = y.mul_f(q1);
     let r = (a - p.hi) - p.lo;
@@ -87,7 +291,7 @@ pub(crate) fn unit_sin_cos(angle: f64) -> (Dd, Dd) {
 
 /// `a + b` exactly.
 #[inline(always)]
-pub(crate) fn two_sum(a: f64, b: f64) -> Dd {
+pub(crate) fn two_sum<T: Real>(a: T, b: T) -> Dd<T> {
     let s = a + b;
     let bb = s - a;
     Dd {
@@ -98,7 +302,7 @@ pub(crate) fn two_sum(a: f64, b: f64) -> Dd {
 
 /// `a + b` exactly, given `|a| >= |b|` (or `a == 0`).
 #[inline(always)]
-fn fast_two_sum(a: f64, b: f64) -> Dd {
+fn fast_two_sum<T: Real>(a: T, b: T) -> Dd<T> {
     let s = a + b;
     Dd {
         hi: s,
@@ -111,7 +315,7 @@ fn fast_two_sum(a: f64, b: f64) -> Dd {
 /// batch loops enable it when the CPU has it), a correctly rounded libm call
 /// otherwise, so the result is the same everywhere.
 #[inline(always)]
-pub(crate) fn two_prod(a: f64, b: f64) -> Dd {
+pub(crate) fn two_prod<T: Real>(a: T, b: T) -> Dd<T> {
     let p = a * b;
     Dd {
         hi: p,
@@ -141,10 +345,11 @@ const ATAN_COEFFS: [f64; 11] = [
 /// `y += y (1 - x y^3) / 3`, which need no division. Branch-free; outside
 /// that range the result is meaningless.
 #[inline(always)]
-pub(crate) fn inv_cbrt_pos(x: f64) -> f64 {
-    let mut y = f64::from_bits(0x553E_F0FF_289D_D796_u64.wrapping_sub(x.to_bits() / 3));
+pub(crate) fn inv_cbrt_pos<T: Real>(x: T) -> T {
+    let mut y = x.inv_cbrt_guess();
+    let (one, third) = (T::splat(1.0), T::splat(1.0 / 3.0));
     for _ in 0..4 {
-        y += y * (1.0 - x * y * y * y) * (1.0 / 3.0);
+        y = y + y * (one - x * y * y * y) * third;
     }
     y
 }
@@ -158,41 +363,35 @@ const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
 
 /// `atan(t)` for `|t| <= 1` (larger `|t|` still works, less accurately).
 #[inline(always)]
-pub(crate) fn atan_unit(t: f64) -> f64 {
+pub(crate) fn atan_unit<T: Real>(t: T) -> T {
     let a = t.abs();
-    let reduce = a > TAN_PI_8;
+    let one = T::splat(1.0);
+    let reduce = a.gt(T::splat(TAN_PI_8));
     // atan(a) = pi/4 + atan((a - 1) / (a + 1)) moves a into [-tan(pi/8), 0].
-    let w = if reduce { (a - 1.0) / (a + 1.0) } else { a };
+    let w = T::select(reduce, (a - one) / (a + one), a);
     let z = w * w;
-    let mut p = ATAN_COEFFS[10];
+    let mut p = T::splat(ATAN_COEFFS[10]);
     for c in ATAN_COEFFS[..10].iter().rev() {
-        p = p * z + c;
+        p = p * z + T::splat(*c);
     }
     let r = w + w * (z * p);
-    let r = if reduce { FRAC_PI_4 + r } else { r };
-    r.copysign(t)
+    T::select(reduce, T::splat(FRAC_PI_4) + r, r).copysign(t)
 }
 
 /// `atan2(y, x)` in (-pi, pi] for finite arguments, within about 1 ulp;
 /// `atan2(0, 0) = 0` and `atan2(0, -x) = pi`.
 #[inline(always)]
-pub(crate) fn atan2(y: f64, x: f64) -> f64 {
+pub(crate) fn atan2<T: Real>(y: T, x: T) -> T {
     let (ax, ay) = (x.abs(), y.abs());
-    let swap = ay > ax;
-    let (num, den) = if swap { (ax, ay) } else { (ay, ax) };
-    let t = if den > 0.0 { num / den } else { 0.0 };
-    let mut r = atan_unit(t);
-    if swap {
-        r = FRAC_PI_2 - r;
-    }
-    if x < 0.0 {
-        r = PI - r;
-    }
-    if y < 0.0 {
-        -r
-    } else {
-        r
-    }
+    let zero = T::splat(0.0);
+    let swap = ay.gt(ax);
+    let num = T::select(swap, ax, ay);
+    let den = T::select(swap, ay, ax);
+    let t = T::select(den.gt(zero), num / den, zero);
+    let r = atan_unit(t);
+    let r = T::select(swap, T::splat(FRAC_PI_2) - r, r);
+    let r = T::select(x.lt(zero), T::splat(PI) - r, r);
+    T::select(y.lt(zero), -r, r)
 }
 
 #[cfg(test)]
