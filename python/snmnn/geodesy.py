@@ -25,9 +25,12 @@ returns a new float64 array of the same shape. Origins are scalars. The
 ``ellipsoid`` keyword takes an :class:`Ellipsoid` or one of the names
 ``"wgs84"`` (default), ``"grs80"``, ``"sphere"`` (radius 6371000 m).
 
-ECEF -> geodetic is Vermeille's closed form (J. Geodesy 85, 2011), exact to
-well below a millimetre everywhere, the poles, the equator and the Earth's
-centre included; geodetic -> ECEF -> geodetic round-trips to about 1e-9 m.
+ECEF -> geodetic is Vermeille's closed form (J. Geodesy 85, 2011) with its
+singular cases handled (the poles, the equator, the region within 43 km of
+the Earth's centre, heights down to -6000 km): no NaN for any finite input,
+heights within 2.3e-10 m and latitudes within 4e-9 m of a high-precision
+reference from -10 km to 1000 km, and geodetic -> ECEF -> geodetic returns the
+height to within 1e-9 m and the angles to within 1e-12 deg.
 
 :func:`map_project` / :func:`map_reproject` are PX4's spherical
 azimuthal-equidistant projection (``MapProjection`` in PX4's ``lib/geo``,
@@ -210,8 +213,7 @@ def ecef_to_geodetic(ecef: ArrayLike, *, ellipsoid: EllipsoidLike = WGS84) -> ND
     -------
     (N, 3) or (3,) ndarray of float64
         ``[lat, lon, h]``: degrees, degrees in (-180, 180], metres. On the
-        polar axis the longitude is 0 (or 180 for x = -0.0); at the centre the
-        result is (90, 0, -b).
+        polar axis the longitude is 0; at the centre the result is (90, 0, -b).
     """
     return _convert("ecef_to_geodetic", ecef, "ecef", None, ellipsoid)
 
