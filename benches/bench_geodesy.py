@@ -26,7 +26,6 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-
 from snmnn import _core, geodesy
 
 A = 6378137.0
