@@ -370,11 +370,13 @@ pub(crate) fn atan_unit<T: Real>(t: T) -> T {
     // atan(a) = pi/4 + atan((a - 1) / (a + 1)) moves a into [-tan(pi/8), 0].
     let w = T::select(reduce, (a - one) / (a + one), a);
     let z = w * w;
+    // Horner with fused multiply-adds: one instruction per step where FMA is
+    // compiled in (the batch loops), identical results elsewhere.
     let mut p = T::splat(ATAN_COEFFS[10]);
     for c in ATAN_COEFFS[..10].iter().rev() {
-        p = p * z + T::splat(*c);
+        p = p.mul_add(z, T::splat(*c));
     }
-    let r = w + w * (z * p);
+    let r = (w * z).mul_add(p, w);
     T::select(reduce, T::splat(FRAC_PI_4) + r, r).copysign(t)
 }
 
