@@ -275,8 +275,30 @@ impl Conversion {
                 format!("({}, 3)", out.len()),
             ));
         }
+        self.convert(input, out, threads);
+        Ok(())
+    }
+
+    /// Whether the conversion checks its input in the same pass (see
+    /// [`Kernel::valid`]) instead of in [`Conversion::check`] beforehand.
+    fn validates_in_pass(&self) -> bool {
+        matches!(
+            self.transform,
+            Transform::EcefToGeodetic | Transform::EnuToGeodetic | Transform::NedToGeodetic
+        )
+    }
+
+    /// The conversion proper; for the transforms of
+    /// [`Conversion::validates_in_pass`], returns whether the input was valid.
+    fn convert(&self, input: &[[f64; 3]], out: &mut [[f64; 3]], threads: Option<usize>) -> bool {
         let unit_per_rad = self.unit.rad_to_unit(1.0);
         let (a, e2) = (self.ell.a, self.ell.e2());
+        // The same bounds as `check`: NaN fails the comparison.
+        let limit = if self.transform.input_is_ecef() {
+            MAX_ECEF
+        } else {
+            f64::MAX
+        };
         match (self.transform, self.frame) {
             (Transform::EcefToGeodetic, _) if e2 == 0.0 => par_map(
                 input,
@@ -286,6 +308,7 @@ impl Conversion {
                     to_ecef: FromEcef,
                     a,
                     unit_per_rad,
+                    limit,
                 },
             ),
             (Transform::EcefToGeodetic, _) => par_map(
@@ -296,6 +319,7 @@ impl Conversion {
                     to_ecef: FromEcef,
                     ell: self.ell,
                     unit_per_rad,
+                    limit,
                 },
             ),
             (Transform::EnuToGeodetic, Some(frame)) => par_map(
@@ -306,6 +330,7 @@ impl Conversion {
                     to_ecef: FromEnu(frame),
                     ell: self.ell,
                     unit_per_rad,
+                    limit,
                 },
             ),
             (Transform::NedToGeodetic, Some(frame)) => par_map(
@@ -316,11 +341,11 @@ impl Conversion {
                     to_ecef: FromNed(frame),
                     ell: self.ell,
                     unit_per_rad,
+                    limit,
                 },
             ),
             _ => par_map(input, out, threads, &Pointwise(|p| self.point(p))),
         }
-        Ok(())
     }
 
     /// [`Conversion::check`] then [`Conversion::run`] into a new vector.
@@ -330,9 +355,15 @@ impl Conversion {
         input: &[[f64; 3]],
         threads: Option<usize>,
     ) -> Result<Vec<[f64; 3]>> {
-        self.check(name, input)?;
+        if !self.validates_in_pass() {
+            self.check(name, input)?;
+        }
         let mut out = vec![[0.0; 3]; input.len()];
-        self.run(input, &mut out, threads)?;
+        if !self.convert(input, &mut out, threads) {
+            // Some point failed the in-pass check: find it and say which.
+            self.check(name, input)?;
+            return Err(Error::invalid(name, "invalid input"));
+        }
         Ok(out)
     }
 }
@@ -446,6 +477,15 @@ trait Kernel<const N: usize, const M: usize>: Sync {
     fn fast(&self, p: [f64; N]) -> ([f64; M], bool);
     fn slow(&self, p: [f64; N]) -> [f64; M];
 
+    /// Whether `p` is acceptable input, checked in the same pass as the
+    /// conversion (every point is valid for kernels whose input is checked
+    /// beforehand).
+    #[inline(always)]
+    fn valid(&self, p: &[f64; N]) -> bool {
+        let _ = p;
+        true
+    }
+
     /// `fast` on [`LANES`] points at once (by default one after the other).
     #[inline(always)]
     fn fast_lanes(&self, p: &[[f64; N]; LANES]) -> ([[f64; M]; LANES], [bool; LANES]) {
@@ -511,9 +551,16 @@ struct ToGeodetic<P> {
     to_ecef: P,
     ell: Ellipsoid,
     unit_per_rad: f64,
+    /// Largest accepted `|coordinate|` of the input.
+    limit: f64,
 }
 
 impl<P: ToEcef> Kernel<3, 3> for ToGeodetic<P> {
+    #[inline(always)]
+    fn valid(&self, p: &[f64; 3]) -> bool {
+        p.iter().fold(true, |ok, v| ok & (v.abs() <= self.limit))
+    }
+
     #[inline(always)]
     fn fast(&self, p: [f64; 3]) -> ([f64; 3], bool) {
         let [x, y, z] = self.to_ecef.to_ecef(p);
@@ -553,9 +600,16 @@ struct Sphere<P> {
     to_ecef: P,
     a: f64,
     unit_per_rad: f64,
+    /// Largest accepted `|coordinate|` of the input.
+    limit: f64,
 }
 
 impl<P: ToEcef> Kernel<3, 3> for Sphere<P> {
+    #[inline(always)]
+    fn valid(&self, p: &[f64; 3]) -> bool {
+        p.iter().fold(true, |ok, v| ok & (v.abs() <= self.limit))
+    }
+
     #[inline(always)]
     fn fast(&self, p: [f64; 3]) -> ([f64; 3], bool) {
         (self.slow(p), true)
@@ -576,22 +630,20 @@ fn serial_map<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     kernel: &K,
-) {
+) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::is_x86_feature_detected as has;
         if has!("avx512f") && has!("avx2") && has!("fma") {
             // SAFETY: the CPU supports AVX-512F, AVX2 and FMA, checked just above.
-            unsafe { map_lanes_avx512(input, out, kernel) };
-            return;
+            return unsafe { map_lanes_avx512(input, out, kernel) };
         }
         if has!("avx2") && has!("fma") {
             // SAFETY: the CPU supports AVX2 and FMA, checked just above.
-            unsafe { map_lanes_avx2_fma(input, out, kernel) };
-            return;
+            return unsafe { map_lanes_avx2_fma(input, out, kernel) };
         }
     }
-    map_lanes(input, out, kernel);
+    map_lanes(input, out, kernel)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -600,8 +652,8 @@ fn map_lanes_avx512<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     kernel: &K,
-) {
-    map_lanes(input, out, kernel);
+) -> bool {
+    map_lanes(input, out, kernel)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -610,20 +662,23 @@ fn map_lanes_avx2_fma<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     kernel: &K,
-) {
-    map_lanes(input, out, kernel);
+) -> bool {
+    map_lanes(input, out, kernel)
 }
 
-/// `out[i] = kernel(input[i])`, [`LANES`] points at a time.
+/// `out[i] = kernel(input[i])`, [`LANES`] points at a time; returns whether
+/// every point passed [`Kernel::valid`].
 #[inline(always)]
 fn map_lanes<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     kernel: &K,
-) {
+) -> bool {
+    let mut valid = true;
     let (in_l, in_rest) = input.as_chunks::<LANES>();
     let (out_l, out_rest) = out.as_chunks_mut::<LANES>();
     for (o, p) in out_l.iter_mut().zip(in_l) {
+        valid &= p.iter().fold(true, |ok, q| ok & kernel.valid(q));
         let (r, k) = kernel.fast_lanes(p);
         *o = r;
         if !k.iter().all(|&ki| ki) {
@@ -635,20 +690,22 @@ fn map_lanes<const N: usize, const M: usize, K: Kernel<N, M>>(
         }
     }
     for (o, p) in out_rest.iter_mut().zip(in_rest) {
+        valid &= kernel.valid(p);
         let (r, k) = kernel.fast(*p);
         *o = if k { r } else { kernel.slow(*p) };
     }
+    valid
 }
 
-/// `out[i] = kernel(input[i])` (by [`serial_map`]), split so that their
-/// independent chains of divisions and square roots overlap, and split over
-/// scoped threads for large inputs. The caller guarantees equal lengths.
+/// `out[i] = kernel(input[i])` (by [`serial_map`]), split over scoped threads
+/// for large inputs; returns whether every point passed [`Kernel::valid`].
+/// The caller guarantees equal lengths.
 fn par_map<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     threads: Option<usize>,
     kernel: &K,
-) {
+) -> bool {
     let threads = threads
         .unwrap_or_else(|| {
             std::thread::available_parallelism()
@@ -659,27 +716,31 @@ fn par_map<const N: usize, const M: usize, K: Kernel<N, M>>(
         .max(1);
     let serial = |inp: &[[f64; N]], outp: &mut [[f64; M]]| serial_map(inp, outp, kernel);
     if threads == 1 || input.len() < PARALLEL_MIN_POINTS {
-        serial(input, out);
-        return;
+        return serial(input, out);
     }
     let chunk = input.len().div_ceil(threads);
     // `spawn_scoped` reports a failed thread creation instead of panicking;
     // the chunks it could not hand out run afterwards on this thread.
     let mut failed = Vec::new();
-    std::thread::scope(|scope| {
+    let mut valid = std::thread::scope(|scope| {
+        let mut handles = Vec::new();
         for (i, (inp, outp)) in input.chunks(chunk).zip(out.chunks_mut(chunk)).enumerate() {
             let serial = &serial;
-            let spawned =
-                std::thread::Builder::new().spawn_scoped(scope, move || serial(inp, outp));
-            if spawned.is_err() {
-                failed.push(i);
+            match std::thread::Builder::new().spawn_scoped(scope, move || serial(inp, outp)) {
+                Ok(handle) => handles.push(handle),
+                Err(_) => failed.push(i),
             }
         }
+        // The kernels cannot panic; were one to, its chunk counts as invalid.
+        handles
+            .into_iter()
+            .fold(true, |ok, h| ok & h.join().unwrap_or(false))
     });
     for i in failed {
         let (lo, hi) = (i * chunk, ((i + 1) * chunk).min(input.len()));
         if let (Some(inp), Some(outp)) = (input.get(lo..hi), out.get_mut(lo..hi)) {
-            serial(inp, outp);
+            valid &= serial(inp, outp);
         }
     }
+    valid
 }

@@ -351,6 +351,31 @@ fn batch_validates_and_matches_the_scalar_functions() {
     let serial = conv.apply("ecef", &input, Some(1)).unwrap();
     let threaded = conv.apply("ecef", &input, Some(3)).unwrap();
     assert_eq!(serial, threaded);
+    // Checked in the same pass as the conversion: the error still names the
+    // first bad entry, wherever it is and however many threads run.
+    for (row, col, value) in [
+        (0, 2, f64::NAN),
+        (69_999, 0, f64::INFINITY),
+        (70_000, 1, 1e21),
+    ] {
+        let mut bad = input.clone();
+        bad[row][col] = value;
+        for threads in [Some(1), Some(3)] {
+            let err = conv.apply("ecef", &bad, threads).unwrap_err();
+            if value.is_finite() {
+                assert!(err.to_string().contains(&format!("row {row}")), "{err}");
+            } else {
+                let index = 3 * row + col;
+                assert_eq!(
+                    err,
+                    Error::NonFinite {
+                        name: "ecef".into(),
+                        index
+                    }
+                );
+            }
+        }
+    }
     for (p, g) in input.iter().zip(&serial) {
         assert_eq!(*g, ecef_to_geodetic(p[0], p[1], p[2], &WGS84));
     }
