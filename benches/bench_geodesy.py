@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import time
 from collections.abc import Callable
 
@@ -33,12 +34,14 @@ F = 1.0 / 298.257223563
 ORIGIN = (13.0, 77.6, 900.0)
 
 
-def _best_time(fn: Callable[[], object], repeat: int) -> float:
+def _best_time(
+    fn: Callable[[], object], repeat: int, clock: Callable[[], float] = time.perf_counter
+) -> float:
     best = math.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
 
 
@@ -126,7 +129,11 @@ def _run_case(
     t_ours = _best_time(lambda: ours(None), repeat)
     t_ours1 = _best_time(lambda: ours(1), repeat)
     t_theirs = _best_time(theirs, max(1, repeat // 2))
-    threads = min(os.cpu_count() or 1, 8)
+    # CPU time of the calling thread: steadier than wall clock on a shared machine
+    cpu_ours1 = _best_time(lambda: ours(1), repeat, time.thread_time)
+    cpu_theirs = _best_time(theirs, max(1, repeat // 2), time.thread_time)
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)
+    threads = min(len(cpus), 8)
     print(f"{title}: {n:,} points; accuracy against {how}")
     print(f"  snmnn ({threads} threads) {n / t_ours:12,.0f} points/s" + _errors(lla_ours, ref, idx))
     print(f"  snmnn (1 thread)  {n / t_ours1:12,.0f} points/s")
@@ -136,7 +143,9 @@ def _run_case(
     )
     print(
         f"  ratio snmnn / pymap3d: {t_theirs / t_ours:.1f}x ({threads} threads), "
-        f"{t_theirs / t_ours1:.1f}x (1 thread)"
+        f"{t_theirs / t_ours1:.1f}x (1 thread); CPU time per point, 1 thread: "
+        f"snmnn {cpu_ours1 / n * 1e9:.1f} ns, pymap3d {cpu_theirs / n * 1e9:.1f} ns "
+        f"({cpu_theirs / cpu_ours1:.1f}x)"
     )
     out = {
         "snmnn_points_per_s": n / t_ours,
@@ -144,6 +153,7 @@ def _run_case(
         "pymap3d_points_per_s": n / t_theirs,
         "ratio": t_theirs / t_ours,
         "ratio_1thread": t_theirs / t_ours1,
+        "cpu_ratio_1thread": cpu_theirs / cpu_ours1,
     }
     if ref is not None:
         for name, lla in (("snmnn", lla_ours), ("pymap3d", lla_theirs)):
@@ -152,13 +162,17 @@ def _run_case(
 
 
 def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
-    """Runs the benchmark, prints the table and returns the figures."""
+    """Runs the benchmark, prints the table and returns the figures.
+
+    ``argv`` are command-line style options (``["--points", "100000"]``); the
+    defaults when called with none, as ``benches/bench.py`` does.
+    """
     import pymap3d
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=1_000_000)
     parser.add_argument("--repeat", type=int, default=5)
-    args = parser.parse_args(argv)
+    args = parser.parse_args([] if argv is None else argv)
     n, repeat = args.points, args.repeat
     rng = np.random.default_rng(0)
     results = {}
@@ -205,4 +219,4 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])
