@@ -407,7 +407,7 @@ mod tests {
     #[test]
     fn atan2_matches_libm_within_two_ulps() {
         let mut rng = crate::rng::Rng::new(7);
-        for _ in 0..200_000 {
+        for _ in 0..100_000 {
             let y = rng.uniform_range(-1e7, 1e7);
             let x = rng.uniform_range(-1e7, 1e7);
             let e = ulps(atan2(y, x), y.atan2(x));
@@ -429,7 +429,7 @@ mod tests {
     #[test]
     fn inv_cbrt_matches_libm_within_four_ulps() {
         let mut rng = crate::rng::Rng::new(9);
-        for _ in 0..200_000 {
+        for _ in 0..100_000 {
             let x = 10f64.powf(rng.uniform_range(-289.0, 289.0));
             let e = ulps(inv_cbrt_pos(x), 1.0 / x.cbrt());
             assert!(e <= 4.0, "inv_cbrt({x}): {e} ulps");

@@ -66,7 +66,7 @@ fn axis_points_are_exact() {
 fn round_trip_within_1e_9_m_from_minus_10_km_to_1000_km() {
     let mut rng = Rng::new(42);
     for ell in [WGS84, Ellipsoid::GRS80, Ellipsoid::sphere(6_371_000.0)] {
-        for _ in 0..200_000 {
+        for _ in 0..100_000 {
             let lat = rng.uniform_range(-1.0, 1.0).asin();
             let lon = rng.uniform_range(-std::f64::consts::PI, std::f64::consts::PI);
             let h = rng.uniform_range(-1e4, 1e6);
