@@ -4,6 +4,7 @@
 use std::f64::consts::FRAC_PI_2;
 
 use super::ecef::{outside_evolute, sphere_to_geodetic};
+use super::kernels::Lanes;
 use super::{ecef_to_geodetic, geodetic_to_ecef, Ellipsoid, LocalFrame, MapProjection};
 use super::{enu_to_ned, ned_to_enu};
 use crate::error::{Error, Result};
@@ -11,6 +12,11 @@ use crate::error::{Error, Result};
 /// Largest accepted ECEF coordinate magnitude, metres (1e20 m, far beyond any
 /// orbit). Above it the squares inside the closed-form inverse lose range.
 pub const MAX_ECEF: f64 = 1e20;
+
+/// Points per step of the batch loops: eight AVX2 (four AVX-512) vectors'
+/// worth, so that independent chains of divisions and square roots overlap
+/// (measured: 4 lanes 90 ns/point, 8: 65, 16: 46, 32: 42, 64: 42 with AVX2).
+const LANES: usize = 32;
 
 /// Below this many points a conversion runs on the calling thread only.
 const PARALLEL_MIN_POINTS: usize = 65_536;
@@ -213,6 +219,27 @@ impl Conversion {
     /// [-90, 90] deg for geodetic input, ECEF coordinates below [`MAX_ECEF`].
     /// `name` is the argument's name for the error message.
     pub fn check(&self, name: &str, input: &[[f64; 3]]) -> Result<()> {
+        // One branch-free pass for the common case of valid input (NaN fails
+        // every comparison); the precise error is looked for only on failure.
+        let all_ok = if self.transform.input_is_geodetic() {
+            let limit = self.unit.quarter_turn();
+            input.iter().fold(true, |ok, p| {
+                ok & (p[0].abs() <= limit) & p[1].is_finite() & p[2].is_finite()
+            })
+        } else {
+            let limit = if self.transform.input_is_ecef() {
+                MAX_ECEF
+            } else {
+                f64::MAX
+            };
+            input
+                .as_flattened()
+                .iter()
+                .fold(true, |ok, v| ok & (v.abs() <= limit))
+        };
+        if all_ok {
+            return Ok(());
+        }
         for (row, p) in input.iter().enumerate() {
             if let Some(col) = p.iter().position(|v| !v.is_finite()) {
                 return Err(Error::NonFinite {
@@ -248,8 +275,30 @@ impl Conversion {
                 format!("({}, 3)", out.len()),
             ));
         }
+        self.convert(input, out, threads);
+        Ok(())
+    }
+
+    /// Whether the conversion checks its input in the same pass (see
+    /// [`Kernel::valid`]) instead of in [`Conversion::check`] beforehand.
+    fn validates_in_pass(&self) -> bool {
+        matches!(
+            self.transform,
+            Transform::EcefToGeodetic | Transform::EnuToGeodetic | Transform::NedToGeodetic
+        )
+    }
+
+    /// The conversion proper; for the transforms of
+    /// [`Conversion::validates_in_pass`], returns whether the input was valid.
+    fn convert(&self, input: &[[f64; 3]], out: &mut [[f64; 3]], threads: Option<usize>) -> bool {
         let unit_per_rad = self.unit.rad_to_unit(1.0);
         let (a, e2) = (self.ell.a, self.ell.e2());
+        // The same bounds as `check`: NaN fails the comparison.
+        let limit = if self.transform.input_is_ecef() {
+            MAX_ECEF
+        } else {
+            f64::MAX
+        };
         match (self.transform, self.frame) {
             (Transform::EcefToGeodetic, _) if e2 == 0.0 => par_map(
                 input,
@@ -259,6 +308,7 @@ impl Conversion {
                     to_ecef: FromEcef,
                     a,
                     unit_per_rad,
+                    limit,
                 },
             ),
             (Transform::EcefToGeodetic, _) => par_map(
@@ -269,6 +319,7 @@ impl Conversion {
                     to_ecef: FromEcef,
                     ell: self.ell,
                     unit_per_rad,
+                    limit,
                 },
             ),
             (Transform::EnuToGeodetic, Some(frame)) => par_map(
@@ -279,6 +330,7 @@ impl Conversion {
                     to_ecef: FromEnu(frame),
                     ell: self.ell,
                     unit_per_rad,
+                    limit,
                 },
             ),
             (Transform::NedToGeodetic, Some(frame)) => par_map(
@@ -289,11 +341,11 @@ impl Conversion {
                     to_ecef: FromNed(frame),
                     ell: self.ell,
                     unit_per_rad,
+                    limit,
                 },
             ),
             _ => par_map(input, out, threads, &Pointwise(|p| self.point(p))),
         }
-        Ok(())
     }
 
     /// [`Conversion::check`] then [`Conversion::run`] into a new vector.
@@ -303,9 +355,15 @@ impl Conversion {
         input: &[[f64; 3]],
         threads: Option<usize>,
     ) -> Result<Vec<[f64; 3]>> {
-        self.check(name, input)?;
+        if !self.validates_in_pass() {
+            self.check(name, input)?;
+        }
         let mut out = vec![[0.0; 3]; input.len()];
-        self.run(input, &mut out, threads)?;
+        if !self.convert(input, &mut out, threads) {
+            // Some point failed the in-pass check: find it and say which.
+            self.check(name, input)?;
+            return Err(Error::invalid(name, "invalid input"));
+        }
         Ok(out)
     }
 }
@@ -414,10 +472,30 @@ fn check_latitude_row(name: &str, row: usize, lat: f64, unit: AngleUnit) -> Resu
 
 /// A per-point conversion for [`par_map`]: `fast` returns the value and
 /// whether it is valid; where it is not, `slow` gives it. `fast` is inlined
-/// into a loop that takes four points at a time, so it should be branch-free.
+/// into a loop that takes [`LANES`] points at a time, so it should be branch-free.
 trait Kernel<const N: usize, const M: usize>: Sync {
     fn fast(&self, p: [f64; N]) -> ([f64; M], bool);
     fn slow(&self, p: [f64; N]) -> [f64; M];
+
+    /// Whether `p` is acceptable input, checked in the same pass as the
+    /// conversion (every point is valid for kernels whose input is checked
+    /// beforehand).
+    #[inline(always)]
+    fn valid(&self, p: &[f64; N]) -> bool {
+        let _ = p;
+        true
+    }
+
+    /// `fast` on [`LANES`] points at once (by default one after the other).
+    #[inline(always)]
+    fn fast_lanes(&self, p: &[[f64; N]; LANES]) -> ([[f64; M]; LANES], [bool; LANES]) {
+        let mut out = [[0.0; M]; LANES];
+        let mut ok = [false; LANES];
+        for ((o, k), q) in out.iter_mut().zip(ok.iter_mut()).zip(p) {
+            (*o, *k) = self.fast(*q);
+        }
+        (out, ok)
+    }
 }
 
 /// A closure as a [`Kernel`] with no slow path.
@@ -473,9 +551,16 @@ struct ToGeodetic<P> {
     to_ecef: P,
     ell: Ellipsoid,
     unit_per_rad: f64,
+    /// Largest accepted `|coordinate|` of the input.
+    limit: f64,
 }
 
 impl<P: ToEcef> Kernel<3, 3> for ToGeodetic<P> {
+    #[inline(always)]
+    fn valid(&self, p: &[f64; 3]) -> bool {
+        p.iter().fold(true, |ok, v| ok & (v.abs() <= self.limit))
+    }
+
     #[inline(always)]
     fn fast(&self, p: [f64; 3]) -> ([f64; 3], bool) {
         let [x, y, z] = self.to_ecef.to_ecef(p);
@@ -491,6 +576,23 @@ impl<P: ToEcef> Kernel<3, 3> for ToGeodetic<P> {
         let g = ecef_to_geodetic(x, y, z, &self.ell);
         [g[0] * self.unit_per_rad, g[1] * self.unit_per_rad, g[2]]
     }
+
+    /// The points in the lanes of [`Lanes`] values.
+    #[inline(always)]
+    fn fast_lanes(&self, p: &[[f64; 3]; LANES]) -> ([[f64; 3]; LANES], [bool; LANES]) {
+        let (mut x, mut y, mut z) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+        for (((xi, yi), zi), q) in x.iter_mut().zip(y.iter_mut()).zip(z.iter_mut()).zip(p) {
+            [*xi, *yi, *zi] = self.to_ecef.to_ecef(*q);
+        }
+        let ([lat, lon, h], ok) =
+            outside_evolute(Lanes(x), Lanes(y), Lanes(z), self.ell.a, self.ell.e2());
+        let s = self.unit_per_rad;
+        let mut out = [[0.0; 3]; LANES];
+        for (((o, la), lo), hi) in out.iter_mut().zip(lat.0).zip(lon.0).zip(h.0) {
+            *o = [la * s, lo * s, hi];
+        }
+        (out, ok)
+    }
 }
 
 /// `to_ecef`, then ECEF -> geodetic on a sphere.
@@ -498,9 +600,16 @@ struct Sphere<P> {
     to_ecef: P,
     a: f64,
     unit_per_rad: f64,
+    /// Largest accepted `|coordinate|` of the input.
+    limit: f64,
 }
 
 impl<P: ToEcef> Kernel<3, 3> for Sphere<P> {
+    #[inline(always)]
+    fn valid(&self, p: &[f64; 3]) -> bool {
+        p.iter().fold(true, |ok, v| ok & (v.abs() <= self.limit))
+    }
+
     #[inline(always)]
     fn fast(&self, p: [f64; 3]) -> ([f64; 3], bool) {
         (self.slow(p), true)
@@ -514,51 +623,66 @@ impl<P: ToEcef> Kernel<3, 3> for Sphere<P> {
     }
 }
 
-/// [`map4`], compiled for AVX2 and FMA when the CPU has them (the products of
-/// the double-double arithmetic become single instructions and the four
+/// [`map_lanes`], compiled for AVX2 and FMA when the CPU has them (the products of
+/// the double-double arithmetic become single instructions and the
 /// points can share vector registers).
 fn serial_map<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     kernel: &K,
-) {
+) -> bool {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports AVX2 and FMA, checked just above.
-        unsafe { map4_avx2_fma(input, out, kernel) };
-        return;
+    {
+        use std::arch::is_x86_feature_detected as has;
+        if has!("avx512f") && has!("avx2") && has!("fma") {
+            // SAFETY: the CPU supports AVX-512F, AVX2 and FMA, checked just above.
+            return unsafe { map_lanes_avx512(input, out, kernel) };
+        }
+        if has!("avx2") && has!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            return unsafe { map_lanes_avx2_fma(input, out, kernel) };
+        }
     }
-    map4(input, out, kernel);
+    map_lanes(input, out, kernel)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn map_lanes_avx512<const N: usize, const M: usize, K: Kernel<N, M>>(
+    input: &[[f64; N]],
+    out: &mut [[f64; M]],
+    kernel: &K,
+) -> bool {
+    map_lanes(input, out, kernel)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn map4_avx2_fma<const N: usize, const M: usize, K: Kernel<N, M>>(
+fn map_lanes_avx2_fma<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     kernel: &K,
-) {
-    map4(input, out, kernel);
+) -> bool {
+    map_lanes(input, out, kernel)
 }
 
-/// `out[i] = kernel(input[i])`, four points at a time so that their
-/// independent chains of divisions and square roots overlap.
+/// `out[i] = kernel(input[i])`, [`LANES`] points at a time; returns whether
+/// every point passed [`Kernel::valid`].
 #[inline(always)]
-fn map4<const N: usize, const M: usize, K: Kernel<N, M>>(
+fn map_lanes<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     kernel: &K,
-) {
-    let (in4, in_rest) = input.as_chunks::<4>();
-    let (out4, out_rest) = out.as_chunks_mut::<4>();
-    for (o, p) in out4.iter_mut().zip(in4) {
-        let (r0, k0) = kernel.fast(p[0]);
-        let (r1, k1) = kernel.fast(p[1]);
-        let (r2, k2) = kernel.fast(p[2]);
-        let (r3, k3) = kernel.fast(p[3]);
-        *o = [r0, r1, r2, r3];
-        if !(k0 && k1 && k2 && k3) {
-            for ((oi, pi), ki) in o.iter_mut().zip(p).zip([k0, k1, k2, k3]) {
+) -> bool {
+    let mut valid = true;
+    let (in_l, in_rest) = input.as_chunks::<LANES>();
+    let (out_l, out_rest) = out.as_chunks_mut::<LANES>();
+    for (o, p) in out_l.iter_mut().zip(in_l) {
+        valid &= p.iter().fold(true, |ok, q| ok & kernel.valid(q));
+        let (r, k) = kernel.fast_lanes(p);
+        *o = r;
+        if !k.iter().all(|&ki| ki) {
+            for ((oi, pi), ki) in o.iter_mut().zip(p).zip(k) {
                 if !ki {
                     *oi = kernel.slow(*pi);
                 }
@@ -566,20 +690,22 @@ fn map4<const N: usize, const M: usize, K: Kernel<N, M>>(
         }
     }
     for (o, p) in out_rest.iter_mut().zip(in_rest) {
+        valid &= kernel.valid(p);
         let (r, k) = kernel.fast(*p);
         *o = if k { r } else { kernel.slow(*p) };
     }
+    valid
 }
 
-/// `out[i] = kernel(input[i])` (by [`serial_map`]), split so that their
-/// independent chains of divisions and square roots overlap, and split over
-/// scoped threads for large inputs. The caller guarantees equal lengths.
+/// `out[i] = kernel(input[i])` (by [`serial_map`]), split over scoped threads
+/// for large inputs; returns whether every point passed [`Kernel::valid`].
+/// The caller guarantees equal lengths.
 fn par_map<const N: usize, const M: usize, K: Kernel<N, M>>(
     input: &[[f64; N]],
     out: &mut [[f64; M]],
     threads: Option<usize>,
     kernel: &K,
-) {
+) -> bool {
     let threads = threads
         .unwrap_or_else(|| {
             std::thread::available_parallelism()
@@ -590,27 +716,31 @@ fn par_map<const N: usize, const M: usize, K: Kernel<N, M>>(
         .max(1);
     let serial = |inp: &[[f64; N]], outp: &mut [[f64; M]]| serial_map(inp, outp, kernel);
     if threads == 1 || input.len() < PARALLEL_MIN_POINTS {
-        serial(input, out);
-        return;
+        return serial(input, out);
     }
     let chunk = input.len().div_ceil(threads);
     // `spawn_scoped` reports a failed thread creation instead of panicking;
     // the chunks it could not hand out run afterwards on this thread.
     let mut failed = Vec::new();
-    std::thread::scope(|scope| {
+    let mut valid = std::thread::scope(|scope| {
+        let mut handles = Vec::new();
         for (i, (inp, outp)) in input.chunks(chunk).zip(out.chunks_mut(chunk)).enumerate() {
             let serial = &serial;
-            let spawned =
-                std::thread::Builder::new().spawn_scoped(scope, move || serial(inp, outp));
-            if spawned.is_err() {
-                failed.push(i);
+            match std::thread::Builder::new().spawn_scoped(scope, move || serial(inp, outp)) {
+                Ok(handle) => handles.push(handle),
+                Err(_) => failed.push(i),
             }
         }
+        // The kernels cannot panic; were one to, its chunk counts as invalid.
+        handles
+            .into_iter()
+            .fold(true, |ok, h| ok & h.join().unwrap_or(false))
     });
     for i in failed {
         let (lo, hi) = (i * chunk, ((i + 1) * chunk).min(input.len()));
         if let (Some(inp), Some(outp)) = (input.get(lo..hi), out.get_mut(lo..hi)) {
-            serial(inp, outp);
+            valid &= serial(inp, outp);
         }
     }
+    valid
 }

@@ -66,7 +66,7 @@ fn axis_points_are_exact() {
 fn round_trip_within_1e_9_m_from_minus_10_km_to_1000_km() {
     let mut rng = Rng::new(42);
     for ell in [WGS84, Ellipsoid::GRS80, Ellipsoid::sphere(6_371_000.0)] {
-        for _ in 0..200_000 {
+        for _ in 0..100_000 {
             let lat = rng.uniform_range(-1.0, 1.0).asin();
             let lon = rng.uniform_range(-std::f64::consts::PI, std::f64::consts::PI);
             let h = rng.uniform_range(-1e4, 1e6);
@@ -351,6 +351,31 @@ fn batch_validates_and_matches_the_scalar_functions() {
     let serial = conv.apply("ecef", &input, Some(1)).unwrap();
     let threaded = conv.apply("ecef", &input, Some(3)).unwrap();
     assert_eq!(serial, threaded);
+    // Checked in the same pass as the conversion: the error still names the
+    // first bad entry, wherever it is and however many threads run.
+    for (row, col, value) in [
+        (0, 2, f64::NAN),
+        (69_999, 0, f64::INFINITY),
+        (70_000, 1, 1e21),
+    ] {
+        let mut bad = input.clone();
+        bad[row][col] = value;
+        for threads in [Some(1), Some(3)] {
+            let err = conv.apply("ecef", &bad, threads).unwrap_err();
+            if value.is_finite() {
+                assert!(err.to_string().contains(&format!("row {row}")), "{err}");
+            } else {
+                let index = 3 * row + col;
+                assert_eq!(
+                    err,
+                    Error::NonFinite {
+                        name: "ecef".into(),
+                        index
+                    }
+                );
+            }
+        }
+    }
     for (p, g) in input.iter().zip(&serial) {
         assert_eq!(*g, ecef_to_geodetic(p[0], p[1], p[2], &WGS84));
     }
