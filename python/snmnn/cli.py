@@ -1,4 +1,4 @@
-"""The ``snmnn`` command line: demo, simulate, train, evaluate, sweep, info.
+"""The ``snmnn`` command line: demo, simulate, train, evaluate, sweep, info, live.
 
 Every command prints its result as a table and writes it to files; long work
 shows progress bars. Bad arguments or unreadable files end with a one-line
@@ -184,6 +184,48 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_live(args: argparse.Namespace) -> int:
+    import logging
+    import signal
+    import threading
+
+    from snmnn.estimator import Estimator
+    from snmnn.live import AccuracyModel, LiveConfig, LiveEstimator, LiveLink, calibrate_accuracy
+
+    logging.basicConfig(level=getattr(logging, args.log_level.upper()), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(message)s")
+    if not Path(args.model).is_file():
+        raise CliError(f"{args.model}: no such model file")
+    est = Estimator.load(args.model)
+    if args.calibrate:
+        accuracy = calibrate_accuracy(est, _load(args.calibrate))
+    elif args.accuracy:
+        h0, hr, v0, vr = args.accuracy
+        accuracy = AccuracyModel(h0, hr, v0, vr, source="--accuracy")
+    else:
+        accuracy = AccuracyModel()
+    cfg = LiveConfig(omega_max=args.omega_max, origin=tuple(args.origin) if args.origin else None,
+                     send_hz=args.send_rate, send=args.send, position=args.position,
+                     max_eph=args.max_eph, gps_timeout_s=args.gps_timeout,
+                     max_outage_s=args.max_outage, system_id=args.sysid, accuracy=accuracy)
+    if cfg.send_hz > est.rate_hz:
+        raise CliError(f"--send-rate {cfg.send_hz:g} Hz is above the model's rate {est.rate_hz:g} Hz")
+    live = LiveEstimator(est, cfg)
+    if args.outage_at is not None:
+        live.command_outage(True, t=args.outage_at)
+    link = LiveLink(live, args.connect, baud=args.baud, gps_id=args.gps_id,
+                    status_s=args.status_every)
+    stop = threading.Event()
+    if hasattr(signal, "SIGUSR1"):
+        signal.signal(signal.SIGUSR1, lambda *_: live.command_outage(not live.commanded))
+    if hasattr(signal, "SIGTERM"):
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stats = link.run(stop, duration_s=args.duration)
+    print(f"live: {stats.messages} messages in, {stats.fixes} GPS_INPUT fixes sent in "
+          f"{stats.wall_s:.1f} s, {stats.reconnects} reconnects")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="snmnn", description="GPS-denied position estimation with "
                                 "spectrally normalised memory neuron networks.")
@@ -255,6 +297,42 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("log")
     common(sp)
     sp.set_defaults(func=cmd_info)
+
+    sp = sub.add_parser("live", help="run a model beside an autopilot: MAVLink in, GPS_INPUT out",
+                        description="Runs the estimator on a MAVLink stream (rotor speeds, attitude, "
+                        "position) and sends GPS_INPUT fixes; see docs/flying.md. Ctrl-C stops. "
+                        "SIGUSR1 toggles a requested outage.")
+    sp.add_argument("--model", required=True, help="model file (snmnn train)")
+    sp.add_argument("--connect", required=True,
+                    help="pymavlink connection: udpin:0.0.0.0:14550, tcp:HOST:PORT, /dev/serial0 ...")
+    sp.add_argument("--omega-max", type=_positive(float), required=True,
+                    help="rev/min the training flights' rotor speeds were divided by")
+    sp.add_argument("--baud", type=_positive(int), default=921600, help="serial baud rate")
+    sp.add_argument("--origin", type=float, nargs=3, metavar=("LAT", "LON", "ALT"), default=None,
+                    help="local frame origin (default: GPS_GLOBAL_ORIGIN, HOME_POSITION, first fix)")
+    sp.add_argument("--send-rate", type=_positive(float), default=10.0, help="GPS_INPUT rate, Hz")
+    sp.add_argument("--send", choices=["always", "outage"], default="always",
+                    help="send fixes always, or only while the vehicle's GPS is lost")
+    sp.add_argument("--position", choices=["local", "gps"], default="local",
+                    help="teacher position: LOCAL_POSITION_NED or GPS_RAW_INT")
+    sp.add_argument("--max-eph", type=_positive(float), default=200.0,
+                    help="GPS_RAW_INT.eph (HDOP x 100) above which GPS counts as lost")
+    sp.add_argument("--gps-timeout", type=_positive(float), default=1.0,
+                    help="seconds without GPS_RAW_INT that count as lost")
+    sp.add_argument("--max-outage", type=_positive(float), default=60.0,
+                    help="seconds of dead reckoning after which no fix is sent")
+    sp.add_argument("--accuracy", type=float, nargs=4, metavar=("H0", "HRATE", "V0", "VRATE"),
+                    default=None, help="stated accuracy h0 + hrate t, v0 + vrate t (m, m/s)")
+    sp.add_argument("--calibrate", nargs="+", default=[], metavar="LOG",
+                    help="held-out flights to fit the accuracy envelope on")
+    sp.add_argument("--gps-id", type=int, default=0, help="GPS_INPUT.gps_id")
+    sp.add_argument("--sysid", type=int, default=None, help="vehicle system id (default: first seen)")
+    sp.add_argument("--outage-at", type=float, default=None,
+                    help="request an outage from this vehicle time (s since boot), for bench tests")
+    sp.add_argument("--duration", type=_positive(float), default=None, help="stop after seconds")
+    sp.add_argument("--status-every", type=_positive(float), default=10.0, help="status log, s")
+    sp.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
+    sp.set_defaults(func=cmd_live)
     return p
 
 

@@ -39,9 +39,9 @@ Robustness (every drop is counted in :attr:`LiveEstimator.counters`):
 * NaN / infinite fields, and quaternions far from unit norm: the message is
   dropped, never forwarded;
 * a stream that stops: no attitude or no rotor speed for ``stale_s`` of
-  receive time, or a gap of more than ``gap_s`` in the vehicle's attitude
-  clock: no fix is sent, a warning is logged once, and the network restarts
-  from zero memory at the next sample with a trusted position (in an outage,
+  receive time, no rotor speed over ``stale_messages`` attitude messages, or
+  a gap of more than ``gap_s`` in the vehicle's attitude clock: no fix is
+  sent, a warning is logged once, and the network restarts from zero memory at the next sample with a trusted position (in an outage,
   that means when GPS returns: a dead-reckoning chain with a hole in its
   inputs is not continued);
 * a vehicle reboot (attitude clock steps back by more than 1 s): full reset;
@@ -126,6 +126,8 @@ class LiveConfig:
         gps_timeout_s: GPS_RAW_INT silence (receive time) that starts an outage.
         recover_s: GPS must be good this long (vehicle time) to end an outage.
         stale_s: attitude / rotor speed silence (receive time) that stops fixes.
+        stale_messages: attitude messages in a row without a rotor speed that
+            stop fixes (a stop detected independently of the receive clock).
         gap_s: largest gap in the attitude clock bridged by interpolation.
         pos_hold_s: a position up to this old (vehicle time) is used as is.
         max_outage_s: dead reckoning after which no fix is sent.
@@ -144,6 +146,7 @@ class LiveConfig:
     gps_timeout_s: float = 1.0
     recover_s: float = 1.0
     stale_s: float = 0.25
+    stale_messages: int = 25
     gap_s: float = 0.25
     pos_hold_s: float = 0.1
     max_outage_s: float = 60.0
@@ -241,6 +244,7 @@ class LiveEstimator:
         self._gps_t: float = -math.inf
         self._rpm: np.ndarray | None = None
         self._rpm_recv = -math.inf
+        self._att_since_rpm = 0
         self._att_recv = -math.inf
         self._last_t: float = -math.inf  # latest vehicle time seen (attitude clock)
         self.last_fix: Fix | None = None
@@ -269,6 +273,11 @@ class LiveEstimator:
         if self._t0 is None:
             return "waiting"
         return "outage" if self._denied(self._last_t) else "healthy"
+
+    @property
+    def commanded(self) -> bool:
+        """True while an outage is requested (:meth:`command_outage`)."""
+        return self._commanded
 
     @property
     def outage(self) -> bool:
@@ -357,6 +366,7 @@ class LiveEstimator:
             return
         self._rpm = r
         self._rpm_recv = now
+        self._att_since_rpm = 0
 
     def on_origin(self, lat: float, lon: float, alt: float, source: str) -> None:
         """The local frame's origin (degrees, degrees, metres)."""
@@ -425,8 +435,9 @@ class LiveEstimator:
                                   f"{self.cfg.stale_s:g} s")
 
     def _stop(self, key: str, why: str) -> None:
+        if f"stale {key}" not in self._once.active:
+            self._count("stream stops")
         self._once.start(f"stale {key}", f"{why}: not sending fixes until it resumes")
-        self._count("stream stops")
         self._restart()
 
     def on_attitude(self, t: float, q_ned_frd: Any, now: float) -> list[Fix]:
@@ -457,9 +468,13 @@ class LiveEstimator:
         self._att_recv = now
         self._once.end("stale attitude", "ATTITUDE_QUATERNION resumed")
         q_enu = quat_ned_frd_to_enu_flu(q / norm)
-        if self._rpm is None or now - self._rpm_recv > self.cfg.stale_s:
-            if self._rpm is not None:
-                self._stop("rpm", f"no rotor speed for {self.cfg.stale_s:g} s")
+        self._att_since_rpm += 1
+        if self._rpm is None:
+            return []
+        if now - self._rpm_recv > self.cfg.stale_s or self._att_since_rpm > self.cfg.stale_messages:
+            self._stop("rpm", f"no rotor speed (ESC_TELEMETRY_1_TO_4 / ESC_STATUS) for "
+                              f"{now - self._rpm_recv:.2f} s and {self._att_since_rpm - 1} attitude "
+                              "messages")
             return []
         self._once.end("stale rpm", "rotor speeds resumed")
         rpm = self._rpm.copy()
