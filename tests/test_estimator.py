@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import pickle
 import warnings
 
@@ -276,3 +277,18 @@ def test_real_crazyflie_flights(crazyflie_files) -> None:
     track = est.predict(logs[3])
     assert np.all(np.isfinite(track.pos))
     assert _rmse(track) < _rmse(untrained.predict(logs[3]))
+
+
+def test_omega_max_of_the_training_flights_is_recorded(trained: Estimator, flights: list[FlightLog],
+                                                        tmp_path) -> None:
+    assert trained.omega_max == flights[0].omega_max
+    p = tmp_path / "e.snmnn"
+    trained.save(p)
+    assert Estimator.load(p).omega_max == trained.omega_max
+    assert pickle.loads(pickle.dumps(trained)).omega_max == trained.omega_max
+    other = dataclasses.replace(flights[1], omega_max=2 * flights[1].omega_max,
+                                rpm=2 * flights[1].rpm)
+    mixed = Estimator(hidden=[4])
+    with pytest.warns(UserWarning, match="different omega_max"):
+        mixed.fit([flights[0], other], epochs=0, progress=False)
+    assert mixed.omega_max is None

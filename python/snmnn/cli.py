@@ -8,6 +8,7 @@ message and exit code 2 (no traceback).
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import sys
 from collections.abc import Sequence
@@ -185,7 +186,6 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_live(args: argparse.Namespace) -> int:
-    import logging
     import signal
     import threading
 
@@ -204,7 +204,15 @@ def cmd_live(args: argparse.Namespace) -> int:
         accuracy = AccuracyModel(h0, hr, v0, vr, source="--accuracy")
     else:
         accuracy = AccuracyModel()
-    cfg = LiveConfig(omega_max=args.omega_max, origin=tuple(args.origin) if args.origin else None,
+    omega_max = args.omega_max if args.omega_max is not None else est.omega_max
+    if omega_max is None:
+        raise CliError(f"{args.model}: the model records no omega_max (its training flights "
+                       "differed); give --omega-max")
+    if args.omega_max is not None and est.omega_max is not None and args.omega_max != est.omega_max:
+        logging.getLogger("snmnn.live").warning(
+            "--omega-max %g differs from the %g rev/min the model was trained with",
+            args.omega_max, est.omega_max)
+    cfg = LiveConfig(omega_max=omega_max, origin=tuple(args.origin) if args.origin else None,
                      send_hz=args.send_rate, send=args.send, position=args.position,
                      max_eph=args.max_eph, gps_timeout_s=args.gps_timeout,
                      max_outage_s=args.max_outage, system_id=args.sysid, accuracy=accuracy)
@@ -305,8 +313,9 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--model", required=True, help="model file (snmnn train)")
     sp.add_argument("--connect", required=True,
                     help="pymavlink connection: udpin:0.0.0.0:14550, tcp:HOST:PORT, /dev/serial0 ...")
-    sp.add_argument("--omega-max", type=_positive(float), required=True,
-                    help="rev/min the training flights' rotor speeds were divided by")
+    sp.add_argument("--omega-max", type=_positive(float), default=None,
+                    help="rev/min the rotor speeds are divided by (default: the value the "
+                    "model recorded from its training flights)")
     sp.add_argument("--baud", type=_positive(int), default=921600, help="serial baud rate")
     sp.add_argument("--origin", type=float, nargs=3, metavar=("LAT", "LON", "ALT"), default=None,
                     help="local frame origin (default: GPS_GLOBAL_ORIGIN, HOME_POSITION, first fix)")

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -270,6 +271,8 @@ class Estimator:
                          output_memory=output_memory, seed=seed)
         self.x_scaler: F.Scaler | None = None
         self.y_scaler: F.Scaler | None = None
+        #: rev/min the training flights' rotor speeds were divided by (None: mixed or unfitted)
+        self.omega_max: float | None = None
 
     # -- configuration -----------------------------------------------------
     @property
@@ -351,6 +354,13 @@ class Estimator:
             xs.append(x)
             ys.append(y)
         x_all, y_all = np.vstack(xs), np.vstack(ys)
+        # the rotor-speed features are rpm / omega_max of each flight: record the
+        # normalisation so a live deployment can use the same one
+        oms = sorted({float(getattr(log, "omega_max", float("nan"))) for log in logs})
+        self.omega_max = oms[0] if len(oms) == 1 and np.isfinite(oms[0]) else None
+        if self.omega_max is None:
+            warnings.warn(f"training flights normalise rotor speeds by different omega_max {oms}; "
+                          "the estimator records none", stacklevel=2)
         self.x_scaler = F.Scaler.fit(x_all)
         self.y_scaler = F.Scaler.fit(y_all)
         return self.net.fit(self.x_scaler.transform(x_all), self.y_scaler.transform(y_all),
@@ -433,6 +443,7 @@ class Estimator:
     # -- persistence -----------------------------------------------------------
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta: dict[str, Any] = {"config": self.config, "fitted": self.fitted,
+                                "omega_max": self.omega_max,
                                 "net": {"config": self.net.config, "history": self.net.history}}
         arrays = {f"net.{k}": v for k, v in self.net.weights().items()}
         if self.x_scaler is not None and self.y_scaler is not None:
@@ -447,6 +458,8 @@ class Estimator:
             est = cls(**dict(meta["config"]))
             net_arrays = {k[4:]: v for k, v in arrays.items() if k.startswith("net.")}
             est.net = SNMNN._from_state(dict(meta["net"]), net_arrays, source=source)
+            om = meta.get("omega_max")
+            est.omega_max = None if om is None else float(om)
             if meta["fitted"]:
                 est.x_scaler = F.Scaler(arrays["x_mean"], arrays["x_std"])
                 est.y_scaler = F.Scaler(arrays["y_mean"], arrays["y_std"])
