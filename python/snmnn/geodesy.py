@@ -4,8 +4,8 @@ This is the path by which a local position (metres about an origin) becomes a
 GPS-like fix and back. All work is done in the Rust core (``snmnn._core``),
 vectorised, with the GIL released.
 
-Frames and units
-----------------
+Frames and units:
+
 geodetic (``lla``)
     ``[lat, lon, h]``: geodetic latitude and longitude in degrees, height in
     metres above the ellipsoid (not above mean sea level).
@@ -81,12 +81,9 @@ PX4_EARTH_RADIUS = 6371000.0
 class Ellipsoid:
     """An ellipsoid of revolution.
 
-    Attributes
-    ----------
-    a : float
-        Semi-major (equatorial) axis, metres.
-    f : float
-        Flattening ``(a - b) / a``; 0 for a sphere.
+    Attributes:
+        a: Semi-major (equatorial) axis, metres.
+        f: Flattening ``(a - b) / a``; 0 for a sphere.
     """
 
     a: float
@@ -186,16 +183,13 @@ def _convert(
 def geodetic_to_ecef(lla: ArrayLike, *, ellipsoid: EllipsoidLike = WGS84) -> NDArray[np.float64]:
     """Geodetic to ECEF.
 
-    Parameters
-    ----------
-    lla : (N, 3) or (3,) array-like of float64
-        ``[lat, lon, h]``: degrees, degrees, metres above the ellipsoid.
-    ellipsoid : Ellipsoid or {"wgs84", "grs80", "sphere"}
+    Args:
+        lla: ((N, 3) or (3,) array-like of float64) ``[lat, lon, h]``: degrees, degrees,
+            metres above the ellipsoid.
+        ellipsoid: (Ellipsoid or {"wgs84", "grs80", "sphere"})
 
-    Returns
-    -------
-    (N, 3) or (3,) ndarray of float64
-        ECEF ``[x, y, z]``, metres.
+    Returns:
+        (N, 3) or (3,) ndarray of float64: ECEF ``[x, y, z]``, metres.
     """
     return _convert("geodetic_to_ecef", lla, "lla", None, ellipsoid)
 
@@ -203,17 +197,14 @@ def geodetic_to_ecef(lla: ArrayLike, *, ellipsoid: EllipsoidLike = WGS84) -> NDA
 def ecef_to_geodetic(ecef: ArrayLike, *, ellipsoid: EllipsoidLike = WGS84) -> NDArray[np.float64]:
     """ECEF to geodetic (Vermeille's closed form).
 
-    Parameters
-    ----------
-    ecef : (N, 3) or (3,) array-like of float64
-        ``[x, y, z]``, metres.
-    ellipsoid : Ellipsoid or {"wgs84", "grs80", "sphere"}
+    Args:
+        ecef: ((N, 3) or (3,) array-like of float64) ``[x, y, z]``, metres.
+        ellipsoid: (Ellipsoid or {"wgs84", "grs80", "sphere"})
 
-    Returns
-    -------
-    (N, 3) or (3,) ndarray of float64
-        ``[lat, lon, h]``: degrees, degrees in (-180, 180], metres. On the
-        polar axis the longitude is 0; at the centre the result is (90, 0, -b).
+    Returns:
+        (N, 3) or (3,) ndarray of float64: ``[lat, lon, h]``: degrees, degrees in (-180,
+            180], metres. On the polar axis the longitude is 0; at the centre the result is
+            (90, 0, -b).
     """
     return _convert("ecef_to_geodetic", ecef, "ecef", None, ellipsoid)
 
@@ -223,20 +214,14 @@ def ecef_to_enu(
 ) -> NDArray[np.float64]:
     """ECEF to local ENU about ``(lat0, lon0, h0)``.
 
-    Parameters
-    ----------
-    ecef : (N, 3) or (3,) array-like of float64
-        ``[x, y, z]``, metres.
-    lat0, lon0 : float
-        Origin latitude and longitude, degrees.
-    h0 : float
-        Origin height above the ellipsoid, metres.
-    ellipsoid : Ellipsoid or {"wgs84", "grs80", "sphere"}
+    Args:
+        ecef: ((N, 3) or (3,) array-like of float64) ``[x, y, z]``, metres.
+        lat0, lon0: (float) Origin latitude and longitude, degrees.
+        h0: (float) Origin height above the ellipsoid, metres.
+        ellipsoid: (Ellipsoid or {"wgs84", "grs80", "sphere"})
 
-    Returns
-    -------
-    (N, 3) or (3,) ndarray of float64
-        ``[east, north, up]``, metres.
+    Returns:
+        (N, 3) or (3,) ndarray of float64: ``[east, north, up]``, metres.
     """
     return _convert("ecef_to_enu", ecef, "ecef", (lat0, lon0, h0), ellipsoid)
 
@@ -246,18 +231,13 @@ def enu_to_ecef(
 ) -> NDArray[np.float64]:
     """Local ENU about ``(lat0, lon0, h0)`` (degrees, metres) to ECEF.
 
-    Parameters
-    ----------
-    enu : (N, 3) or (3,) array-like of float64
-        ``[east, north, up]``, metres.
-    lat0, lon0, h0 : float
-        Origin: degrees, degrees, metres.
-    ellipsoid : Ellipsoid or {"wgs84", "grs80", "sphere"}
+    Args:
+        enu: ((N, 3) or (3,) array-like of float64) ``[east, north, up]``, metres.
+        lat0, lon0, h0: (float) Origin: degrees, degrees, metres.
+        ellipsoid: (Ellipsoid or {"wgs84", "grs80", "sphere"})
 
-    Returns
-    -------
-    (N, 3) or (3,) ndarray of float64
-        ECEF ``[x, y, z]``, metres.
+    Returns:
+        (N, 3) or (3,) ndarray of float64: ECEF ``[x, y, z]``, metres.
     """
     return _convert("enu_to_ecef", enu, "enu", (lat0, lon0, h0), ellipsoid)
 
@@ -267,18 +247,13 @@ def ecef_to_ned(
 ) -> NDArray[np.float64]:
     """ECEF to local NED about ``(lat0, lon0, h0)`` (degrees, metres).
 
-    Parameters
-    ----------
-    ecef : (N, 3) or (3,) array-like of float64
-        ``[x, y, z]``, metres.
-    lat0, lon0, h0 : float
-        Origin: degrees, degrees, metres.
-    ellipsoid : Ellipsoid or {"wgs84", "grs80", "sphere"}
+    Args:
+        ecef: ((N, 3) or (3,) array-like of float64) ``[x, y, z]``, metres.
+        lat0, lon0, h0: (float) Origin: degrees, degrees, metres.
+        ellipsoid: (Ellipsoid or {"wgs84", "grs80", "sphere"})
 
-    Returns
-    -------
-    (N, 3) or (3,) ndarray of float64
-        ``[north, east, down]``, metres.
+    Returns:
+        (N, 3) or (3,) ndarray of float64: ``[north, east, down]``, metres.
     """
     return _convert("ecef_to_ned", ecef, "ecef", (lat0, lon0, h0), ellipsoid)
 
@@ -288,18 +263,13 @@ def ned_to_ecef(
 ) -> NDArray[np.float64]:
     """Local NED about ``(lat0, lon0, h0)`` (degrees, metres) to ECEF.
 
-    Parameters
-    ----------
-    ned : (N, 3) or (3,) array-like of float64
-        ``[north, east, down]``, metres.
-    lat0, lon0, h0 : float
-        Origin: degrees, degrees, metres.
-    ellipsoid : Ellipsoid or {"wgs84", "grs80", "sphere"}
+    Args:
+        ned: ((N, 3) or (3,) array-like of float64) ``[north, east, down]``, metres.
+        lat0, lon0, h0: (float) Origin: degrees, degrees, metres.
+        ellipsoid: (Ellipsoid or {"wgs84", "grs80", "sphere"})
 
-    Returns
-    -------
-    (N, 3) or (3,) ndarray of float64
-        ECEF ``[x, y, z]``, metres.
+    Returns:
+        (N, 3) or (3,) ndarray of float64: ECEF ``[x, y, z]``, metres.
     """
     return _convert("ned_to_ecef", ned, "ned", (lat0, lon0, h0), ellipsoid)
 
@@ -309,18 +279,13 @@ def enu_to_geodetic(
 ) -> NDArray[np.float64]:
     """Local ENU about ``(lat0, lon0, h0)`` to geodetic (ellipsoidal, exact).
 
-    Parameters
-    ----------
-    enu : (N, 3) or (3,) array-like of float64
-        ``[east, north, up]``, metres.
-    lat0, lon0, h0 : float
-        Origin: degrees, degrees, metres.
-    ellipsoid : Ellipsoid or {"wgs84", "grs80", "sphere"}
+    Args:
+        enu: ((N, 3) or (3,) array-like of float64) ``[east, north, up]``, metres.
+        lat0, lon0, h0: (float) Origin: degrees, degrees, metres.
+        ellipsoid: (Ellipsoid or {"wgs84", "grs80", "sphere"})
 
-    Returns
-    -------
-    (N, 3) or (3,) ndarray of float64
-        ``[lat, lon, h]``: degrees, degrees, metres.
+    Returns:
+        (N, 3) or (3,) ndarray of float64: ``[lat, lon, h]``: degrees, degrees, metres.
     """
     return _convert("enu_to_geodetic", enu, "enu", (lat0, lon0, h0), ellipsoid)
 
@@ -330,18 +295,14 @@ def geodetic_to_enu(
 ) -> NDArray[np.float64]:
     """Geodetic to local ENU about ``(lat0, lon0, h0)`` (ellipsoidal, exact).
 
-    Parameters
-    ----------
-    lla : (N, 3) or (3,) array-like of float64
-        ``[lat, lon, h]``: degrees, degrees, metres.
-    lat0, lon0, h0 : float
-        Origin: degrees, degrees, metres.
-    ellipsoid : Ellipsoid or {"wgs84", "grs80", "sphere"}
+    Args:
+        lla: ((N, 3) or (3,) array-like of float64) ``[lat, lon, h]``: degrees, degrees,
+            metres.
+        lat0, lon0, h0: (float) Origin: degrees, degrees, metres.
+        ellipsoid: (Ellipsoid or {"wgs84", "grs80", "sphere"})
 
-    Returns
-    -------
-    (N, 3) or (3,) ndarray of float64
-        ``[east, north, up]``, metres.
+    Returns:
+        (N, 3) or (3,) ndarray of float64: ``[east, north, up]``, metres.
     """
     return _convert("geodetic_to_enu", lla, "lla", (lat0, lon0, h0), ellipsoid)
 
@@ -351,18 +312,13 @@ def ned_to_geodetic(
 ) -> NDArray[np.float64]:
     """Local NED about ``(lat0, lon0, h0)`` to geodetic.
 
-    Parameters
-    ----------
-    ned : (N, 3) or (3,) array-like of float64
-        ``[north, east, down]``, metres.
-    lat0, lon0, h0 : float
-        Origin: degrees, degrees, metres.
-    ellipsoid : Ellipsoid or {"wgs84", "grs80", "sphere"}
+    Args:
+        ned: ((N, 3) or (3,) array-like of float64) ``[north, east, down]``, metres.
+        lat0, lon0, h0: (float) Origin: degrees, degrees, metres.
+        ellipsoid: (Ellipsoid or {"wgs84", "grs80", "sphere"})
 
-    Returns
-    -------
-    (N, 3) or (3,) ndarray of float64
-        ``[lat, lon, h]``: degrees, degrees, metres.
+    Returns:
+        (N, 3) or (3,) ndarray of float64: ``[lat, lon, h]``: degrees, degrees, metres.
     """
     return _convert("ned_to_geodetic", ned, "ned", (lat0, lon0, h0), ellipsoid)
 
@@ -372,18 +328,14 @@ def geodetic_to_ned(
 ) -> NDArray[np.float64]:
     """Geodetic to local NED about ``(lat0, lon0, h0)``.
 
-    Parameters
-    ----------
-    lla : (N, 3) or (3,) array-like of float64
-        ``[lat, lon, h]``: degrees, degrees, metres.
-    lat0, lon0, h0 : float
-        Origin: degrees, degrees, metres.
-    ellipsoid : Ellipsoid or {"wgs84", "grs80", "sphere"}
+    Args:
+        lla: ((N, 3) or (3,) array-like of float64) ``[lat, lon, h]``: degrees, degrees,
+            metres.
+        lat0, lon0, h0: (float) Origin: degrees, degrees, metres.
+        ellipsoid: (Ellipsoid or {"wgs84", "grs80", "sphere"})
 
-    Returns
-    -------
-    (N, 3) or (3,) ndarray of float64
-        ``[north, east, down]``, metres.
+    Returns:
+        (N, 3) or (3,) ndarray of float64: ``[north, east, down]``, metres.
     """
     return _convert("geodetic_to_ned", lla, "lla", (lat0, lon0, h0), ellipsoid)
 
@@ -395,17 +347,12 @@ def map_project(latlon: ArrayLike, lat0: float, lon0: float) -> NDArray[np.float
     (sphere radius 6371000 m) that EKF2 uses to turn a GPS fix into local
     metres about its reference. Heights play no part.
 
-    Parameters
-    ----------
-    latlon : (N, 2) or (2,) array-like of float64
-        ``[lat, lon]``, degrees.
-    lat0, lon0 : float
-        Reference point, degrees.
+    Args:
+        latlon: ((N, 2) or (2,) array-like of float64) ``[lat, lon]``, degrees.
+        lat0, lon0: (float) Reference point, degrees.
 
-    Returns
-    -------
-    (N, 2) or (2,) ndarray of float64
-        ``[north x, east y]``, metres.
+    Returns:
+        (N, 2) or (2,) ndarray of float64: ``[north x, east y]``, metres.
     """
     arr, one = _points(latlon, "latlon", 2)
     out = _core.map_project(arr, _scalar(lat0, "lat0"), _scalar(lon0, "lon0"), name="latlon")
@@ -418,17 +365,12 @@ def map_reproject(xy: ArrayLike, lat0: float, lon0: float) -> NDArray[np.float64
     The inverse of :func:`map_project` (PX4's ``MapProjection::reproject``),
     with the longitude wrapped to (-180, 180].
 
-    Parameters
-    ----------
-    xy : (N, 2) or (2,) array-like of float64
-        ``[north x, east y]``, metres.
-    lat0, lon0 : float
-        Reference point, degrees.
+    Args:
+        xy: ((N, 2) or (2,) array-like of float64) ``[north x, east y]``, metres.
+        lat0, lon0: (float) Reference point, degrees.
 
-    Returns
-    -------
-    (N, 2) or (2,) ndarray of float64
-        ``[lat, lon]``, degrees.
+    Returns:
+        (N, 2) or (2,) ndarray of float64: ``[lat, lon]``, degrees.
     """
     arr, one = _points(xy, "xy", 2)
     out = _core.map_reproject(arr, _scalar(lat0, "lat0"), _scalar(lon0, "lon0"), name="xy")
