@@ -14,7 +14,9 @@
 //! phi is tanh for hidden levels and the identity at the output. All memory
 //! starts at zero at the start of a segment.
 
+mod bptt;
 pub(crate) mod kernels;
+mod optim;
 mod params;
 pub(crate) mod train;
 
@@ -25,6 +27,8 @@ use crate::rng::Rng;
 pub use crate::spectral::NormMode;
 use crate::spectral::{self, PowerIteration};
 
+pub use bptt::Feedback;
+pub use optim::{AdamConfig, AdamState, Optimizer, ParamSet};
 pub use params::Params;
 
 /// Power-iteration steps used at least once at initialisation (SPEC §2, as
@@ -197,6 +201,8 @@ pub struct Mnn {
     /// Results are bit-identical either way: the kernels fix their order of
     /// operations and no fused multiply-add is enabled.
     pub(crate) simd: bool,
+    /// Adam's moments, from the first Adam update on (None for SGD).
+    pub(crate) adam: Option<AdamState>,
 }
 
 impl Mnn {
@@ -247,6 +253,7 @@ impl Mnn {
             rng,
             cfg,
             simd: simd_available(),
+            adam: None,
         };
         if let Some(s) = net.cfg.target_norm() {
             let mode = net.cfg.norm;

@@ -3,7 +3,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::Mnn;
+use super::{AdamState, Mnn};
 use crate::error::{check_finite, Error, Result};
 use crate::rng::Rng;
 use crate::spectral::PowerIteration;
@@ -30,6 +30,9 @@ pub struct Params {
     pub u_q: Vec<DVector<f64>>,
     /// State of the shuffling generator.
     pub rng: [u64; 4],
+    /// Adam's step count and moments, once Adam has been used (None for a
+    /// network trained by SGD only).
+    pub adam: Option<AdamState>,
 }
 
 fn expect_shape(name: &str, got: (usize, usize), want: (usize, usize)) -> Result<()> {
@@ -66,6 +69,7 @@ impl Mnn {
             u_w: self.layers.iter().map(|l| l.pi_w.u.clone()).collect(),
             u_q: self.layers.iter().map(|l| l.pi_q.u.clone()).collect(),
             rng: self.rng.state(),
+            adam: self.adam.clone(),
         }
     }
 
@@ -123,6 +127,9 @@ impl Mnn {
         }
         expect_len("c", p.c.len(), self.cfg.n_outputs)?;
         check_finite("c", p.c.as_slice())?;
+        if let Some(adam) = &p.adam {
+            adam.validate(self)?;
+        }
         for (i, layer) in self.layers.iter_mut().enumerate() {
             let cols = layer.w.ncols();
             layer.w.copy_from(&p.w[i]);
@@ -134,6 +141,7 @@ impl Mnn {
         self.a = p.a;
         self.c = p.c;
         self.rng = Rng::from_state(p.rng);
+        self.adam = p.adam;
         self.reset();
         Ok(())
     }

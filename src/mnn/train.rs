@@ -16,7 +16,7 @@
 //! projected onto the spectral-norm constraint.
 
 use super::kernels::{gemv_add, gemv_t, ger, tanh_inplace};
-use super::Mnn;
+use super::{Mnn, Optimizer, ParamSet};
 use crate::error::{check_finite, Error, Result};
 
 /// Checks that `segments` are positive and sum to `total`.
@@ -37,7 +37,7 @@ pub fn validate_segments(segments: &[usize], total: usize) -> Result<()> {
     Ok(())
 }
 
-fn check_rows(name: &str, data: &[f64], rows: usize, cols: usize) -> Result<()> {
+pub(crate) fn check_rows(name: &str, data: &[f64], rows: usize, cols: usize) -> Result<()> {
     if data.len() != rows * cols {
         return Err(Error::shape(
             name,
@@ -307,6 +307,35 @@ impl Mnn {
         shuffle: bool,
         epoch: usize,
     ) -> Result<f64> {
+        self.fit_epoch_with(
+            x,
+            y,
+            rows,
+            segments,
+            lr,
+            lr_memory,
+            shuffle,
+            epoch,
+            &Optimizer::Sgd,
+        )
+    }
+
+    /// [`Mnn::fit_epoch`] with the update rule `opt` (SGD is exactly
+    /// `fit_epoch`; Adam updates once per sample with the one-step gradient).
+    #[allow(clippy::too_many_arguments)]
+    pub fn fit_epoch_with(
+        &mut self,
+        x: &[f64],
+        y: &[f64],
+        rows: usize,
+        segments: &[usize],
+        lr: f64,
+        lr_memory: f64,
+        shuffle: bool,
+        epoch: usize,
+        opt: &Optimizer,
+    ) -> Result<f64> {
+        opt.validate()?;
         let (n_in, n_out) = (self.cfg.n_inputs, self.cfg.n_outputs);
         if rows == 0 {
             return Err(Error::invalid("X", "is empty: expected at least one row"));
@@ -332,6 +361,10 @@ impl Mnn {
         if shuffle {
             self.rng.shuffle(&mut order);
         }
+        let mut grad = match opt {
+            Optimizer::Sgd => None,
+            Optimizer::Adam(_) => Some(ParamSet::zeros_like(self)),
+        };
         let mut total = 0.0;
         for &seg in &order {
             let (Some(&start), Some(&len)) = (starts.get(seg), segments.get(seg)) else {
@@ -346,7 +379,10 @@ impl Mnn {
                     continue;
                 };
                 self.x.copy_from_slice(xk);
-                let sq = self.train_sample(tk, lr, lr_memory);
+                let sq = match grad.as_mut() {
+                    Some(g) => self.train_sample_opt(tk, lr, lr_memory, opt, g),
+                    None => self.train_sample(tk, lr, lr_memory),
+                };
                 if !sq.is_finite() {
                     return Err(Error::Diverged { epoch, sample: k });
                 }
@@ -388,7 +424,7 @@ impl Mnn {
         Ok(out)
     }
 
-    fn params_finite(&self) -> bool {
+    pub(crate) fn params_finite(&self) -> bool {
         self.layers.iter().all(|l| {
             l.w.iter()
                 .chain(l.q.iter())

@@ -266,6 +266,7 @@ impl PyMnn {
             u_w: Vec::new(),
             u_q: Vec::new(),
             rng: self.inner.params().rng,
+            adam: None,
         };
         for l in 1..=n_layers {
             p.w.push(matrix_from_py(params, &format!("W{l}"))?);
