@@ -45,7 +45,58 @@ class Mnn:
         lr_memory: float,
         shuffle: bool,
         epoch: int,
+        *,
+        optimizer: str = "sgd",
+        beta1: float = 0.9,
+        beta2: float = 0.999,
+        eps: float = 1e-8,
     ) -> float: ...
+    def fit_epoch_multistep(
+        self,
+        x: npt.NDArray[np.float64],
+        y: npt.NDArray[np.float64],
+        segments: Sequence[int] | None,
+        window: int,
+        stride: int,
+        fb_cols: Sequence[int],
+        fb_out: Sequence[int],
+        fb_d: Sequence[float],
+        fb_alpha: Sequence[float],
+        fb_beta: Sequence[float],
+        lr: float,
+        lr_memory: float,
+        shuffle: bool,
+        epoch: int,
+        *,
+        optimizer: str = "sgd",
+        beta1: float = 0.9,
+        beta2: float = 0.999,
+        eps: float = 1e-8,
+    ) -> float: ...
+    def multistep_loss(
+        self,
+        x: npt.NDArray[np.float64],
+        y: npt.NDArray[np.float64],
+        segments: Sequence[int] | None,
+        window: int,
+        stride: int,
+        fb_cols: Sequence[int],
+        fb_out: Sequence[int],
+        fb_d: Sequence[float],
+        fb_alpha: Sequence[float],
+        fb_beta: Sequence[float],
+    ) -> float: ...
+    def predict_free(
+        self,
+        x: npt.NDArray[np.float64],
+        segments: Sequence[int] | None,
+        start: Sequence[int],
+        fb_cols: Sequence[int],
+        fb_out: Sequence[int],
+        fb_d: Sequence[float],
+        fb_alpha: Sequence[float],
+        fb_beta: Sequence[float],
+    ) -> npt.NDArray[np.float64]: ...
     def predict(
         self, x: npt.NDArray[np.float64], segments: Sequence[int] | None = None
     ) -> npt.NDArray[np.float64]: ...

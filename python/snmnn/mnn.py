@@ -19,6 +19,7 @@ from snmnn.modelfile import read_model_file, write_model_file
 __all__ = ["SNMNN"]
 
 _KIND = "SNMNN"
+_UINT_KEYS = ("rng", "adam_t")
 
 
 def _segments(segments: Sequence[int] | None) -> list[int] | None:
@@ -32,6 +33,84 @@ def _segments(segments: Sequence[int] | None) -> list[int] | None:
     if not exact or any(s <= 0 for s in segs):
         raise ValueError(f"segments: every segment length must be a positive integer, got {list(segments)!r}")
     return segs
+
+
+_FEEDBACK_KEYS = ("cols", "outputs", "d", "alpha", "beta")
+
+
+def _int_list(name: str, value: Any) -> list[int]:
+    try:
+        items = list(np.atleast_1d(np.asarray(value)))
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected a sequence of ints, got {value!r}") from None
+    if any(isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) for v in items):
+        raise TypeError(f"{name}: expected a sequence of ints, got {value!r}")
+    return [int(v) for v in items]
+
+
+def _float_list(name: str, value: Any, n: int) -> list[float]:
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "fiu" or arr.ndim > 1:
+        raise TypeError(f"{name}: expected a float or a sequence of {n} floats, got {value!r}")
+    arr = np.broadcast_to(arr.astype(np.float64), (n,)) if arr.ndim == 0 else arr.astype(np.float64)
+    if arr.shape != (n,):
+        raise ValueError(f"{name}: expected a float or shape ({n},) like feedback['cols'], got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: must be finite, got {value!r}")
+    return [float(v) for v in arr]
+
+
+def _feedback(feedback: dict[str, Any] | None, n_inputs: int, n_outputs: int
+              ) -> tuple[list[int], list[int], list[float], list[float], list[float]]:
+    """Checks a feedback dict and returns (cols, outputs, d, alpha, beta)."""
+    if feedback is None:
+        return [], [], [], [], []
+    if not isinstance(feedback, dict):
+        raise TypeError(f"feedback: expected a dict with keys {list(_FEEDBACK_KEYS)}, got {type(feedback).__name__}")
+    unknown = sorted(set(feedback) - set(_FEEDBACK_KEYS))
+    if unknown:
+        raise ValueError(f"feedback: unknown keys {unknown}, expected some of {list(_FEEDBACK_KEYS)}")
+    for key in ("cols", "outputs"):
+        if key not in feedback:
+            raise ValueError(f"feedback: missing key {key!r} (a sequence of ints)")
+    cols = _int_list("feedback['cols']", feedback["cols"])
+    outs = _int_list("feedback['outputs']", feedback["outputs"])
+    n = len(cols)
+    if len(outs) != n:
+        raise ValueError(f"feedback['outputs']: expected shape ({n},) like feedback['cols'], got ({len(outs)},)")
+    if any(not 0 <= c < n_inputs for c in cols) or len(set(cols)) != n:
+        raise ValueError(f"feedback['cols']: expected distinct input columns in [0, {n_inputs}), got {cols}")
+    if any(not 0 <= o < n_outputs for o in outs):
+        raise ValueError(f"feedback['outputs']: expected outputs in [0, {n_outputs}), got {outs}")
+    d = _float_list("feedback['d']", feedback.get("d", 0.0), n)
+    alpha = _float_list("feedback['alpha']", feedback.get("alpha", 1.0), n)
+    beta = _float_list("feedback['beta']", feedback.get("beta", 0.0), n)
+    return cols, outs, d, alpha, beta
+
+
+def _positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}: expected an int >= 1, got {value!r}")
+    if value < 1:
+        raise ValueError(f"{name}: expected an int >= 1, got {value!r}")
+    return int(value)
+
+
+def _adam_options(optimizer: str, betas: Any, eps: Any) -> dict[str, Any]:
+    if optimizer not in ("sgd", "adam"):
+        raise ValueError(f"optimizer: expected 'sgd' or 'adam', got {optimizer!r}")
+    try:
+        b1, b2 = (float(b) for b in betas)
+    except (TypeError, ValueError):
+        raise TypeError(f"betas: expected a pair of floats (beta1, beta2), got {betas!r}") from None
+    for name, b in (("betas[0]", b1), ("betas[1]", b2)):
+        if not 0.0 <= b < 1.0:
+            raise ValueError(f"{name}: must lie in [0, 1), got {b}")
+    if isinstance(eps, bool) or not isinstance(eps, (int, float, np.floating, np.integer)):
+        raise TypeError(f"eps: expected a float > 0, got {eps!r}")
+    if not (np.isfinite(eps) and eps > 0):
+        raise ValueError(f"eps: expected a finite float > 0, got {eps!r}")
+    return {"optimizer": optimizer, "beta1": b1, "beta2": b2, "eps": float(eps)}
 
 
 class SNMNN:
@@ -102,8 +181,13 @@ class SNMNN:
     def fit(self, X: np.ndarray, Y: np.ndarray, epochs: int = 50, lr: float = 1e-3,
             lr_memory: float = 1e-4, segments: Sequence[int] | None = None,
             callback: Callable[[int, float], bool | None] | None = None, *,
-            shuffle: bool = True, progress: bool = False) -> np.ndarray:
-        """Online training by modified backpropagation (one update per sample).
+            shuffle: bool = True, progress: bool = False, loss: str = "one-step",
+            window: int | None = None, stride: int | None = None,
+            feedback: dict[str, Any] | None = None, optimizer: str = "sgd",
+            betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> np.ndarray:
+        """Online training, one-step (modified backpropagation, one update per
+        sample) or multi-step (truncated backpropagation through time, one
+        update per window of ``window`` steps).
 
         Args:
             X: (T, n_inputs) float64 inputs. Y: (T, n_outputs) float64 targets.
@@ -116,19 +200,69 @@ class SNMNN:
             callback: ``callback(epoch, loss)`` after each epoch; returning
                 False stops training.
             progress: show a tqdm bar over epochs.
+            loss: ``"one-step"`` (the paper) or ``"multi-step"``: along each
+                segment, windows of ``window`` steps start every ``stride``
+                samples (default ``window``: non-overlapping); a window's
+                first step gets the true input, every later step gets the
+                ``feedback`` columns computed from the previous step's output
+                (free mode, as in a GPS outage); the loss is the window's mean
+                squared error and its gradient runs back through all its
+                steps, the feedback and the memory. A teacher-forced run
+                (with the weights of the moment) warms the memory for each
+                window. One update per window, then the spectral projection.
+            window: K, required with ``loss="multi-step"``.
+            stride: samples between window starts (default ``window``).
+            feedback: how outputs become inputs in free mode, in the network's
+                own (standardised) units:
+                ``x[cols[i]]_k = d[i] * x[cols[i]]_{k-1} + alpha[i] * y[outputs[i]]_{k-1} + beta[i]``.
+                Keys ``cols``, ``outputs`` (sequences of F ints), ``d``
+                (default 0), ``alpha`` (default 1), ``beta`` (default 0),
+                floats or sequences of F. For standardised position inputs
+                (mu_x, sigma_x) and targets (mu_y, sigma_y): target
+                "position": d = 0, alpha = sigma_y / sigma_x,
+                beta = (mu_y - mu_x) / sigma_x; target "delta": d = 1,
+                alpha = sigma_y / sigma_x, beta = mu_y / sigma_x. None: no
+                feedback (truncated BPTT on the true inputs).
+            optimizer: ``"sgd"`` or ``"adam"`` (Kingma & Ba, bias-corrected;
+                the moments are saved with the weights, so training resumes
+                identically after save/load or pickling). The projection
+                follows every Adam step, so the moments track the gradient
+                of the unprojected parameters.
+            betas: Adam's (beta1, beta2), each in [0, 1). eps: Adam's epsilon.
 
         Returns:
-            (epochs_run,) mean squared error of each epoch (mean over samples
-            and outputs, measured before each sample's update).
+            (epochs_run,) mean squared error of each epoch (mean over samples,
+            or windows' steps, and outputs, measured before each update).
 
         Raises:
-            TypeError / ValueError: bad shapes, dtypes, NaN, segments.
+            TypeError / ValueError: bad shapes, dtypes, NaN, segments, options
+                (the message names the argument).
             snmnn.TrainingError: the loss or a weight became non-finite (the
                 message names the epoch).
         """
         if isinstance(epochs, bool) or not isinstance(epochs, (int, np.integer)) or epochs < 0:
             raise ValueError(f"epochs: expected a non-negative int, got {epochs!r}")
+        if loss not in ("one-step", "multi-step"):
+            raise ValueError(f"loss: expected 'one-step' or 'multi-step', got {loss!r}")
+        opts = _adam_options(optimizer, betas, eps)
         segs = _segments(segments)
+        if loss == "multi-step":
+            if window is None:
+                raise ValueError("window: required with loss='multi-step' (the number of steps K per window)")
+            k = _positive_int("window", window)
+            st = k if stride is None else _positive_int("stride", stride)
+            fb = _feedback(feedback, self.n_inputs, self.n_outputs)
+
+            def run(epoch: int) -> float:
+                return self._net.fit_epoch_multistep(X, Y, segs, k, st, *fb, float(lr), float(lr_memory),
+                                                     bool(shuffle), epoch, **opts)
+        else:
+            for name, v in (("window", window), ("stride", stride), ("feedback", feedback)):
+                if v is not None:
+                    raise ValueError(f"{name}: only meaningful with loss='multi-step'")
+
+            def run(epoch: int) -> float:
+                return self._net.fit_epoch(X, Y, segs, float(lr), float(lr_memory), bool(shuffle), epoch, **opts)
         losses: list[float] = []
         bar = None
         if progress:
@@ -137,18 +271,62 @@ class SNMNN:
             bar = tqdm(total=int(epochs), desc="training", unit="epoch")
         try:
             for epoch in range(int(epochs)):
-                loss = self._net.fit_epoch(X, Y, segs, float(lr), float(lr_memory), bool(shuffle), epoch)
-                losses.append(loss)
-                self.history.append(loss)
+                value = run(epoch)
+                losses.append(value)
+                self.history.append(value)
                 if bar is not None:
                     bar.update(1)
-                    bar.set_postfix(loss=f"{loss:.3g}")
-                if callback is not None and callback(epoch, loss) is False:
+                    bar.set_postfix(loss=f"{value:.3g}")
+                if callback is not None and callback(epoch, value) is False:
                     break
         finally:
             if bar is not None:
                 bar.close()
         return np.asarray(losses, dtype=np.float64)
+
+    def multistep_loss(self, X: np.ndarray, Y: np.ndarray, window: int, feedback: dict[str, Any] | None,
+                       stride: int | None = None, segments: Sequence[int] | None = None) -> float:
+        """The multi-step loss ``fit(loss="multi-step")`` minimises, without
+        training: the mean squared error over windows of ``window`` steps
+        (every ``stride``, default ``window``) run in free mode with
+        ``feedback`` after a teacher-forced warm-up. Leaves the memory where
+        the last window's warm-up ended."""
+        k = _positive_int("window", window)
+        st = k if stride is None else _positive_int("stride", stride)
+        fb = _feedback(feedback, self.n_inputs, self.n_outputs)
+        return float(self._net.multistep_loss(X, Y, _segments(segments), k, st, *fb))
+
+    def predict_free(self, X: np.ndarray, feedback: dict[str, Any], segments: Sequence[int] | None = None,
+                     start: int | Sequence[int] = 1) -> np.ndarray:
+        """Closed-loop (free-mode) outputs (T, n_outputs) for X (T, n_inputs).
+
+        In each segment (memory restarts at each), rows before ``start`` get
+        their true inputs and rows from ``start`` on get the ``feedback``
+        columns (see ``fit``) computed from the previous row's input and
+        output: dead reckoning from the last true input at row
+        ``start - 1``. Equal to a loop of ``step`` calls with the feedback
+        applied by hand. Leaves the memory at the end of X.
+
+        Args:
+            X: (T, n_inputs) float64. feedback: as in ``fit``.
+            segments: lengths summing to T, or None (one).
+            start: offset within each segment of the first fed-back row
+                (>= 1; beyond the segment: no feedback), one int for all
+                segments or one per segment.
+        """
+        cols, outs, d, alpha, beta = _feedback(feedback, self.n_inputs, self.n_outputs)
+        segs = _segments(segments)
+        n_segs = 1 if segs is None else len(segs)
+        if isinstance(start, (int, np.integer)) and not isinstance(start, bool):
+            starts = [int(start)] * n_segs
+        else:
+            starts = _int_list("start", start)
+            if len(starts) != n_segs:
+                raise ValueError(f"start: expected an int or shape ({n_segs},) (one per segment), "
+                                 f"got ({len(starts)},)")
+        if any(s < 1 for s in starts):
+            raise ValueError(f"start: must be >= 1 (row 0 has no previous output), got {start!r}")
+        return self._net.predict_free(X, segs, starts, cols, outs, d, alpha, beta)
 
     def predict(self, X: np.ndarray, segments: Sequence[int] | None = None) -> np.ndarray:
         """Teacher-forced outputs (T, n_outputs) for X (T, n_inputs); memory
@@ -178,7 +356,9 @@ class SNMNN:
 
     def weights(self) -> dict[str, np.ndarray]:
         """Copies of every parameter: W1.., Q1.., b1.., a0..aL, c, the
-        power-iteration vectors uW1.., uQ1.. and the generator state rng."""
+        power-iteration vectors uW1.., uQ1.., the generator state rng and,
+        once Adam has been used, its step count adam_t and moments
+        adam_m.W1.., adam_v.W1.. (one per parameter)."""
         return dict(self._net.get_params())
 
     def set_weights(self, weights: dict[str, np.ndarray]) -> None:
@@ -209,7 +389,7 @@ class SNMNN:
         try:
             cfg = dict(meta["config"])
             net = cls(**cfg)
-            net.set_weights({k: (v.astype(np.float64) if k != "rng" else v.astype(np.uint64))
+            net.set_weights({k: (v.astype(np.uint64) if k in _UINT_KEYS else v.astype(np.float64))
                              for k, v in arrays.items()})
             net.history = [float(v) for v in meta.get("history", [])]
         except (KeyError, TypeError, ValueError) as exc:

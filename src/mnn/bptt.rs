@@ -499,7 +499,7 @@ impl Mnn {
     /// outputs, each window measured before its update.
     ///
     /// `epoch` only labels a [`Error::Diverged`] error. The memory state is
-    /// left at the end of the last segment visited's shadow run.
+    /// left where the last window's shadow run ended.
     #[allow(clippy::too_many_arguments)]
     pub fn fit_epoch_multistep(
         &mut self,
@@ -516,6 +516,53 @@ impl Mnn {
         epoch: usize,
         opt: &Optimizer,
     ) -> Result<f64> {
+        check_rate("lr", lr)?;
+        check_rate("lr_memory", lr_memory)?;
+        opt.validate()?;
+        self.multistep_pass(
+            x,
+            y,
+            rows,
+            segments,
+            window,
+            stride,
+            fb,
+            Some((lr, lr_memory, opt)),
+            shuffle,
+            epoch,
+        )
+    }
+
+    /// The multi-step loss of [`Mnn::fit_epoch_multistep`] without training:
+    /// the same windows, feedback and teacher-forced warm-up, no update.
+    #[allow(clippy::too_many_arguments)]
+    pub fn multistep_loss(
+        &mut self,
+        x: &[f64],
+        y: &[f64],
+        rows: usize,
+        segments: &[usize],
+        window: usize,
+        stride: usize,
+        fb: &Feedback,
+    ) -> Result<f64> {
+        self.multistep_pass(x, y, rows, segments, window, stride, fb, None, false, 0)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn multistep_pass(
+        &mut self,
+        x: &[f64],
+        y: &[f64],
+        rows: usize,
+        segments: &[usize],
+        window: usize,
+        stride: usize,
+        fb: &Feedback,
+        train: Option<(f64, f64, &Optimizer)>,
+        shuffle: bool,
+        epoch: usize,
+    ) -> Result<f64> {
         let (n_in, n_out) = (self.cfg.n_inputs, self.cfg.n_outputs);
         if rows == 0 {
             return Err(Error::invalid("X", "is empty: expected at least one row"));
@@ -530,9 +577,6 @@ impl Mnn {
             return Err(Error::invalid("stride", "must be >= 1"));
         }
         fb.validate(n_in, n_out)?;
-        check_rate("lr", lr)?;
-        check_rate("lr_memory", lr_memory)?;
-        opt.validate()?;
         let starts = segment_starts(segments);
         let mut order: Vec<usize> = (0..segments.len()).collect();
         if shuffle {
@@ -550,23 +594,25 @@ impl Mnn {
                 let k_len = window.min(len - off);
                 let s = start + off;
                 let (sq, bad) = self.window_forward(&mut win, x, y, s, k_len, fb);
-                if let Some(sample) = bad {
+                if let (Some(sample), Some(_)) = (bad, train) {
                     return Err(Error::Diverged { epoch, sample });
                 }
                 total += sq;
                 count += k_len;
                 self.advance_shadow(&mut win, x, s, stride.min(len - off));
-                win.grad.fill_zero();
-                self.window_backward(&mut win, k_len, fb);
-                if !win.grad.all_finite() {
-                    return Err(Error::Diverged { epoch, sample: s });
+                if let Some((lr, lr_memory, opt)) = train {
+                    win.grad.fill_zero();
+                    self.window_backward(&mut win, k_len, fb);
+                    if !win.grad.all_finite() {
+                        return Err(Error::Diverged { epoch, sample: s });
+                    }
+                    let Window { grad, .. } = &win;
+                    self.apply_gradient(grad, lr, lr_memory, opt);
                 }
-                let Window { grad, .. } = &win;
-                self.apply_gradient(grad, lr, lr_memory, opt);
                 off += stride;
             }
         }
-        if !total.is_finite() || !self.params_finite() {
+        if train.is_some() && (!total.is_finite() || !self.params_finite()) {
             return Err(Error::Diverged {
                 epoch,
                 sample: rows - 1,
