@@ -18,6 +18,28 @@ from reference_mnn import ReferenceMNN
 from snmnn import SNMNN
 
 
+def bench_multistep(T: int = 20_000, window: int = 50) -> None:
+    """Samples/s of multi-step training (truncated BPTT, K = window,
+    non-overlapping windows, previous-position feedback on 3 columns) against
+    one-step training, same network and data, SGD and Adam."""
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(T, 11))
+    Y = np.cumsum(rng.normal(scale=0.01, size=(T, 3)), axis=0)
+    fb = {"cols": [0, 1, 2], "outputs": [0, 1, 2], "d": 1.0, "alpha": 0.1, "beta": 0.0}
+    print(f"training, one epoch of {T} samples (11-100-3, gamma=1, exact), multi-step K = {window}:")
+    for opt in ("sgd", "adam"):
+        times = {}
+        for loss in ("one-step", "multi-step"):
+            m = SNMNN(n_inputs=11, n_outputs=3, hidden=[100], gamma=1.0, seed=0)
+            kw = {"window": window, "feedback": fb} if loss == "multi-step" else {}
+            t0 = time.perf_counter()
+            m.fit(X, Y, epochs=1, lr=1e-4, lr_memory=1e-4, shuffle=False, loss=loss, optimizer=opt, **kw)
+            times[loss] = time.perf_counter() - t0
+        print(f"  {opt:4s} one-step    {T / times['one-step']:12,.0f} samples/s")
+        print(f"  {opt:4s} multi-step  {T / times['multi-step']:12,.0f} samples/s   "
+              f"(ratio multi/one {times['one-step'] / times['multi-step']:.2f} x)")
+
+
 def main() -> None:
     T = 20_000
     rng = np.random.default_rng(0)
@@ -54,6 +76,7 @@ def main() -> None:
     print("inference (11-100-3):")
     print(f"  predict(), per step in the Rust loop  {t_pred * 1e6:8.3f} us")
     print(f"  step() from Python, per call          {t_step * 1e6:8.3f} us  (includes the Python call)")
+    bench_multistep(T)
 
 
 if __name__ == "__main__":

@@ -287,6 +287,10 @@ fn windows_start_from_the_teacher_forced_state() {
             (loss - want).abs() <= 1e-13 * want,
             "K {k} stride {stride}: {loss} vs {want}"
         );
+        let eval = net
+            .multistep_loss(&x, &y, 97, &[97], k, stride, &fb)
+            .unwrap();
+        assert_eq!(eval.to_bits(), loss.to_bits());
     }
 }
 
