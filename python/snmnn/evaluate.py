@@ -441,7 +441,9 @@ def _name_estimators(estimators: Mapping[str, Estimator] | Sequence[Estimator]) 
                 name, i = f"{base} #{i}", i + 1
             named[name] = e
     for name, e in named.items():
-        if not isinstance(e, Estimator):
+        # any object with the Estimator interface (e.g. snmnn.HybridEstimator)
+        if not isinstance(e, Estimator) and not all(
+                hasattr(e, a) for a in ("fit", "fitted", "rate_hz", "stepper", "gamma")):
             raise TypeError(f"estimators[{name!r}]: expected an Estimator, got {type(e).__name__}")
     return named
 

@@ -49,6 +49,7 @@ __all__ = [
     "make_xy",
     "n_features",
     "quat_to_euler",
+    "repair_rpm",
     "rotation_matrices",
     "targets",
     "thrust_vector",
@@ -332,3 +333,64 @@ class Scaler:
     def inverse(self, z: np.ndarray) -> np.ndarray:
         """Undoes :meth:`transform`."""
         return self._check(z) * self.std + self.mean
+
+
+# -- faulty rotor-speed channels ----------------------------------------------
+def repair_rpm(log: Any, *, min_valid: int = 50) -> Any:
+    """A copy of a log with invalid rotor-speed samples substituted.
+
+    Invalid samples are those marked 0 in ``log.extra["rpm_valid"]`` (N, 4)
+    (the Crazyflie reader marks RPM-deck dropouts and whole faulty channels
+    there); a log without that array, or with every sample valid, is returned
+    unchanged. Substitutes, per log (nothing is learned across flights):
+
+    * with commanded motor outputs ``log.extra["pwm"]`` (N, 4): a quadratic
+      least-squares fit rpm = b0 + b1 u + b2 u^2 of the *valid* samples of
+      every motor of this log against their own command u, evaluated at the
+      faulty motor's command (the motors are of one type; the fit absorbs this
+      flight's battery and propellers);
+    * otherwise (or with fewer than ``min_valid`` valid samples to fit): the
+      mean of the valid other motors at the same sample.
+
+    Args:
+        log: a FlightLog.
+        min_valid: fewest valid samples for the command fit.
+
+    Returns:
+        The log (``dataclasses.replace``) with ``rpm`` repaired, ``extra``
+        gaining ``rpm_repaired`` (N, 4), 1 where a sample was substituted, and
+        ``meta["rpm_repair"]`` naming the method used (``"pwm-fit"`` or
+        ``"mean-of-others"``).
+    """
+    from dataclasses import replace
+
+    extra = getattr(log, "extra", None) or {}
+    valid = extra.get("rpm_valid")
+    if valid is None:
+        return log
+    ok = np.asarray(valid, dtype=np.float64) >= 0.5
+    if ok.all():
+        return log
+    rpm = np.asarray(log.rpm, dtype=np.float64).copy()
+    pwm = extra.get("pwm")
+    method = "mean-of-others"
+    if pwm is not None and int(ok.sum()) >= min_valid:
+        u = np.asarray(pwm, dtype=np.float64)
+        scale = max(float(np.max(np.abs(u[ok]))), 1.0)
+        uu = u / scale
+        a = np.stack([np.ones(int(ok.sum())), uu[ok], uu[ok] ** 2], axis=1)
+        coef, *_ = np.linalg.lstsq(a, rpm[ok], rcond=None)
+        fitted = coef[0] + coef[1] * uu + coef[2] * uu**2
+        rpm[~ok] = np.maximum(fitted[~ok], 0.0)
+        method = "pwm-fit"
+    else:
+        others = np.where(ok, rpm, 0.0).sum(axis=1, keepdims=True) - np.where(ok, rpm, 0.0)
+        count = ok.sum(axis=1, keepdims=True) - ok
+        mean = np.divide(others, count, out=np.zeros_like(others), where=count > 0)
+        fill = ~ok & (count > 0)
+        rpm[fill] = mean[fill]
+    new_extra = dict(extra)
+    new_extra["rpm_repaired"] = (~ok).astype(np.float64)
+    meta = dict(getattr(log, "meta", {}) or {})
+    meta["rpm_repair"] = method
+    return replace(log, rpm=rpm, extra=new_extra, meta=meta)
