@@ -302,6 +302,8 @@ class HybridEstimator:
             inference alike.
         zero_residual: skip the network (a_res = 0): the physics baseline
             through this estimator's interface.
+        physics: a known Eq. (1) model (a :class:`Physics` or its fields as a
+            dict) to use instead of fitting c and k_d on the training flights.
         norm, output_memory, power_iterations: of the :class:`snmnn.SNMNN`.
         seed: the network's initialisation and shuffling.
         lr, lr_memory: learning rates (plain SGD, one update per sample).
@@ -311,6 +313,7 @@ class HybridEstimator:
                  residual_features: str = "vtrq", rate_hz: float = 50.0, smooth_s: float = 0.1,
                  velocity_gain: float = 0.0, adapt_s: float = 0.0, center_targets: bool = False,
                  repair_rpm: bool = True, zero_residual: bool = False,
+                 physics: Physics | dict[str, float] | None = None,
                  norm: str = "exact", output_memory: bool = True, power_iterations: int = 1,
                  seed: int = 0, lr: float = 1e-3, lr_memory: float = 1e-4) -> None:
         self.residual_features = _check_residual_features(residual_features)
@@ -335,6 +338,11 @@ class HybridEstimator:
         self.net = SNMNN(n_inputs=_n_inputs(self.residual_features), n_outputs=3, hidden=hidden,
                          gamma=gamma, norm=norm, power_iterations=power_iterations,
                          output_memory=output_memory, seed=seed)
+        if isinstance(physics, dict):
+            physics = Physics(**physics)
+        if physics is not None and not isinstance(physics, Physics):
+            raise TypeError(f"physics: expected a Physics, a dict or None, got {type(physics).__name__}")
+        self.known_physics = physics
         self.physics: Physics | None = None
         self.x_scaler: F.Scaler | None = None
         self.y_scaler: F.Scaler | None = None
@@ -351,6 +359,9 @@ class HybridEstimator:
                 "repair_rpm": self.repair_rpm, "zero_residual": self.zero_residual,
                 "norm": c["norm"], "output_memory": bool(c["output_memory"]),
                 "power_iterations": int(c["power_iterations"]), "seed": int(c["seed"]),
+                "physics": (None if self.known_physics is None else
+                            {"c": self.known_physics.c, "k_d": self.known_physics.k_d,
+                             "g": self.known_physics.g}),
                 "lr": self.lr, "lr_memory": self.lr_memory}
 
     @property
@@ -384,14 +395,15 @@ class HybridEstimator:
     def training_data(self, logs: Sequence[Any]) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Per-flight residual inputs and targets (one step, teacher forcing).
 
-        Fits :attr:`physics` on the flights first (resampled to ``rate_hz``).
+        Fits :attr:`physics` on the flights first (resampled to ``rate_hz``),
+        unless the model is known (``physics`` argument).
 
         Returns:
             (xs, ys): per flight, (N - 1, n) inputs at samples 0..N-2 and the
             (N - 1, 3) residual accelerations of steps 1..N-1, m/s^2.
         """
         res = [prepare_log(self._prepare(log), self.rate_hz) for log in logs]
-        self.physics = Physics.fit(res)
+        self.physics = Physics.fit(res) if self.known_physics is None else self.known_physics
         n_smooth = max(1, round(self.smooth_s * self.rate_hz))
         xs, ys = [], []
         for log in res:

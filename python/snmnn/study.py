@@ -35,7 +35,7 @@ from snmnn.estimator import Estimator
 from snmnn.evaluate import Comparison, compare
 from snmnn.features import repair_rpm
 from snmnn.hybrid import HybridEstimator
-from snmnn.logs import load_log, split_flights
+from snmnn.logs import load_log
 
 __all__ = [
     "Config",
