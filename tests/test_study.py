@@ -57,4 +57,4 @@ def test_run_and_aggregate(logs) -> None:
 def test_ablation_names_are_unique() -> None:
     names = [c.name for c in study.ablation(epochs=1)]
     assert len(set(names)) == len(names) and names[0] == "paper SN-MNN"
-    assert names[-1] == "hybrid (recommended)"
+    assert names[-1] == "hybrid + adaptation"

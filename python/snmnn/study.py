@@ -157,7 +157,7 @@ def ablation(epochs: int = 50) -> list[Config]:
     5. ``hybrid, no adaptation``: Eq. (1) integrates (p, v), an SN-MNN residual.
     6. ``physics + adaptation``: Eq. (1) with the residual offset adapted while
        the fix is there, no network.
-    7. ``hybrid (recommended)``: 6 plus the SN-MNN residual.
+    7. ``hybrid + adaptation``: 6 plus the SN-MNN residual (:func:`recommended`).
     """
     return [
         Config("paper SN-MNN", lambda s: Estimator(gamma=1.0, hidden=[100], seed=s), epochs),
@@ -171,7 +171,7 @@ def ablation(epochs: int = 50) -> list[Config]:
                RECOMMENDED_EPOCHS),
         Config("physics + adaptation", lambda s: HybridEstimator(zero_residual=True, adapt_s=6.0, seed=s),
                0),
-        Config("hybrid (recommended)", recommended, RECOMMENDED_EPOCHS),
+        Config("hybrid + adaptation", recommended, RECOMMENDED_EPOCHS),
     ]
 
 
