@@ -31,8 +31,8 @@ import numpy as np
 
 from snmnn.features import rotation_matrices
 
-__all__ = ["G", "Physics", "constant_velocity", "cv_extrapolation", "hold", "persistence",
-           "velocity"]
+__all__ = ["G", "Physics", "causal_velocity", "constant_velocity", "cv_extrapolation", "hold",
+           "persistence", "velocity"]
 
 #: Standard gravity, m/s^2.
 G = 9.80665
@@ -65,6 +65,41 @@ def velocity(log: Any) -> np.ndarray:
         return np.asarray(vel, dtype=np.float64)
     return np.gradient(np.asarray(log.pos, dtype=np.float64), np.asarray(log.t, dtype=np.float64),
                        axis=0)
+
+
+def causal_velocity(log: Any, window_s: float = 0.2) -> np.ndarray:
+    """(N, 3) ENU velocity, m/s, from the past only: ``log.vel`` if the log has
+    it (a true or onboard velocity), else the derivative at t_k of a
+    least-squares quadratic through the positions of the last ``window_s``
+    seconds (a line through the last two samples where fewer than three are
+    in the window).
+
+    This is the velocity an estimator may know at an outage start: unlike a
+    central difference it uses no sample after that instant, and the
+    quadratic, unlike a line, carries no lag under constant acceleration.
+    (Fitting on training flights may use :func:`velocity`, which is centred.)
+    """
+    vel = getattr(log, "vel", None)
+    if vel is not None:
+        return np.asarray(vel, dtype=np.float64)
+    t = np.asarray(log.t, dtype=np.float64)
+    p = np.asarray(log.pos, dtype=np.float64)
+    n = t.shape[0]
+    out = np.zeros_like(p)
+    if n < 2:
+        return out
+    lo = np.searchsorted(t, t - window_s - 1e-12, side="left")
+    for i in range(n):
+        j = slice(lo[i], i + 1)
+        tt = t[j] - t[i]
+        if tt.size >= 3:
+            # p(t) ~ p0 + v t + a t^2 / 2 about t_k: v is the linear coefficient
+            design = np.stack([np.ones_like(tt), tt, tt * tt], axis=1)
+            coef, *_ = np.linalg.lstsq(design, p[j], rcond=None)
+            out[i] = coef[1]
+        elif i > 0:
+            out[i] = (p[i] - p[i - 1]) / (t[i] - t[i - 1])
+    return out
 
 
 def _span(n: int, j0: int, j1: int) -> None:
@@ -169,7 +204,7 @@ class Physics:
         p0 = _pos(log.pos)
         _span(len(p0), j0, j1)
         t = np.asarray(log.t, dtype=np.float64)
-        v_all = velocity(log) if vel is None else np.asarray(vel, dtype=np.float64)
+        v_all = causal_velocity(log) if vel is None else np.asarray(vel, dtype=np.float64)
         thrust = self._thrust(log)
         p, v = p0[j0].copy(), v_all[j0].copy()
         out = np.empty((j1 - j0, 3))

@@ -45,11 +45,11 @@ import numpy as np
 
 from snmnn.baselines import (
     Physics,
+    causal_velocity,
     constant_velocity,
     cv_extrapolation,
     hold,
     persistence,
-    velocity,
 )
 from snmnn.estimator import Estimator, prepare_log
 
@@ -466,7 +466,7 @@ def _evaluate_flight(log: Any, rate: float, named: dict[str, Estimator], physics
     t, y = res.t, res.pos
     n = len(t)
     tiles = [(w, j0, j1) for w in windows for j0, j1 in tile_windows(t, w, warmup_s)]
-    vel = velocity(res)
+    vel = causal_velocity(res)  # the outage anchors may not see the future
 
     def add_windows(key: tuple[str, str], fn: Callable[[int, int], np.ndarray]) -> None:
         for w, j0, j1 in tiles:

@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from snmnn import features as F
-from snmnn.baselines import Physics, velocity
+from snmnn.baselines import Physics, causal_velocity, velocity
 from snmnn.estimator import Track, prepare_log
 from snmnn.mnn import SNMNN
 from snmnn.modelfile import read_model_file, write_model_file
@@ -139,7 +139,7 @@ class HybridStepper:
         self.log = prepare_log(estimator._prepare(log), estimator.rate_hz)
         self.t = np.asarray(self.log.t, dtype=np.float64)
         self.truth = np.asarray(self.log.pos, dtype=np.float64)
-        self.vel = velocity(self.log)
+        self.vel = causal_velocity(self.log)  # what is known at an outage start
         self._exo = _exo(self.log)
         self._phys = estimator.physics
         assert self._phys is not None
