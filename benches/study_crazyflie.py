@@ -4,7 +4,7 @@
 prints (and writes) Markdown tables: the ablation over 3:2 splits by flight
 (mean ± sd over seeds, the split and the networks seeded alike), the same on
 the clean subset (flights whose rotor-speed channels all work), leave one
-trajectory type out, and the gamma sweep of the recommended estimator.
+trajectory type out, and the gamma sweep of the hybrid (SN-MNN residual + adaptation).
 """
 
 from __future__ import annotations
@@ -59,10 +59,10 @@ def main(argv: list[str] | None = None) -> str:
                      + study.aggregate(comps).to_markdown(modes=("free",)))
 
     sweep = [study.Config(f"hybrid gamma={'None' if g is None else f'{g:g}'}",
-                          lambda s, g=g: study.recommended(s, gamma=g), study.RECOMMENDED_EPOCHS)
+                          lambda s, g=g: study.hybrid(s, gamma=g), study.HYBRID_EPOCHS)
              for g in GAMMAS]
     comps = [study.run(tr, te, sweep, s, windows=WINDOWS) for s, tr, te in _splits(logs, seeds)]
-    parts.append(f"### Gamma sweep of the recommended estimator, all flights 3:2, {args.seeds} seeds\n\n"
+    parts.append(f"### Gamma sweep of the hybrid (SN-MNN residual + adaptation), all flights 3:2, {args.seeds} seeds\n\n"
                  + study.aggregate(comps).to_markdown(modes=("free",)))
 
     text = "\n".join(parts) + f"\n({time.perf_counter() - t0:.0f} s)\n"

@@ -36,10 +36,10 @@ def main(argv: list[str] | None = None) -> str:
     parts = [f"### Simulated demo flights ({len(logs)} x {DemoConfig().duration_s:g} s), 3:2, "
              f"{args.seeds} seeds\n\n" + study.aggregate(comps).to_markdown()]
     sweep = [study.Config(f"hybrid gamma={'None' if g is None else f'{g:g}'}",
-                          lambda s, g=g: study.recommended(s, gamma=g), study.RECOMMENDED_EPOCHS)
+                          lambda s, g=g: study.hybrid(s, gamma=g), study.HYBRID_EPOCHS)
              for g in GAMMAS]
     comps = [study.run(tr, te, sweep, s, windows=WINDOWS) for s, tr, te in splits]
-    parts.append(f"### Gamma sweep of the recommended estimator, simulated, {args.seeds} seeds\n\n"
+    parts.append(f"### Gamma sweep of the hybrid (SN-MNN residual + adaptation), simulated, {args.seeds} seeds\n\n"
                  + study.aggregate(comps).to_markdown(modes=("free",)))
     text = "\n".join(parts) + f"\n({time.perf_counter() - t0:.0f} s)\n"
     if args.out:

@@ -292,3 +292,35 @@ def test_omega_max_of_the_training_flights_is_recorded(trained: Estimator, fligh
     with pytest.warns(UserWarning, match="different omega_max"):
         mixed.fit([flights[0], other], epochs=0, progress=False)
     assert mixed.omega_max is None
+
+
+@pytest.mark.parametrize("target", ["position", "delta"])
+def test_feedback_model_reproduces_free_mode(flights: list[FlightLog], target: str) -> None:
+    est = Estimator(hidden=[8], target=target, rate_hz=25)
+    est.fit(flights[:2], epochs=1, progress=False)
+    log = flights[2]
+    st = est.stepper(log)
+    j0 = 30
+    free = st.free(j0)
+    # the core's closed-loop rollout with the estimator's affine feedback
+    res = snmnn.estimator.prepare_log(log, est.rate_hz)
+    x, _ = snmnn.features.make_xy(res, est.features, est.target)
+    xs = est.x_scaler.transform(x)
+    # row r of x predicts sample r + 1 from the position at r: the free rows start at j0 + 1
+    ys = est.net.predict_free(xs, est.feedback(), start=j0 + 1)
+    y = est.y_scaler.inverse(ys)[j0:]
+    pos = y if target == "position" else res.pos[j0] + np.cumsum(y, axis=0)
+    np.testing.assert_allclose(pos, free, rtol=0, atol=1e-8)
+
+
+def test_multi_step_training_option(flights: list[FlightLog]) -> None:
+    est = Estimator(hidden=[8], target="delta", loss="multi-step", window=10, optimizer="adam")
+    loss = est.fit(flights[:2], epochs=2, progress=False)
+    assert loss.shape == (2,) and np.all(np.isfinite(loss))
+    assert est.config["loss"] == "multi-step" and est.config["window"] == 10
+    with pytest.raises(ValueError, match="loss"):
+        Estimator(loss="many-step")
+    with pytest.raises(ValueError, match="window"):
+        Estimator(window=0)
+    with pytest.raises(ValueError, match="optimizer"):
+        Estimator(optimizer="rmsprop")

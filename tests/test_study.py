@@ -38,7 +38,8 @@ def test_types_and_leave_one_type_out(logs) -> None:
 def test_run_and_aggregate(logs) -> None:
     configs = [study.Config("phys+adapt", lambda s: study.HybridEstimator(zero_residual=True,
                                                                           adapt_s=3.0, seed=s), 0),
-               study.Config("hybrid", lambda s: study.recommended(s), 1)]
+               study.Config("hybrid", lambda s: study.hybrid(s), 1),
+               study.Config("recommended", study.recommended, study.RECOMMENDED_EPOCHS)]
     comps = [study.run(logs[:3], logs[3:], configs, seed, windows=(2.0,)) for seed in (0, 1)]
     summ = study.aggregate(comps)
     assert summ.runs == 2 and summ.windows == (2.0,)
@@ -51,7 +52,7 @@ def test_run_and_aggregate(logs) -> None:
     assert math.isnan(summ.mean("nope", "free", "end@2"))
     md = summ.to_markdown(modes=("teacher", "free"))
     assert "| hybrid | free |" in md and "±" in md and "| hold | free |" in md
-    assert md.count("\n") == 2 + 4 + 5  # header, 4 teacher rows, 5 free rows
+    assert md.count("\n") == 2 + 5 + 6  # header, 5 teacher rows, 6 free rows
 
 
 def test_ablation_names_are_unique() -> None:

@@ -251,7 +251,8 @@ class Estimator:
     def __init__(self, gamma: float | None = 1.0, hidden: Sequence[int] = (100,),
                  features: str = "paper", target: str = "position", rate_hz: float = 50.0,
                  norm: str = "exact", output_memory: bool = True, seed: int = 0,
-                 lr: float = 1e-3, lr_memory: float = 1e-4, power_iterations: int = 1) -> None:
+                 lr: float = 1e-3, lr_memory: float = 1e-4, power_iterations: int = 1,
+                 loss: str = "one-step", window: int = 50, optimizer: str = "sgd") -> None:
         self.features = F.check_features(features)
         self.target = F.check_target(target)
         if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float, np.integer, np.floating)):
@@ -266,6 +267,13 @@ class Estimator:
                 raise ValueError(f"{name}: must be >= 0 and finite, got {v!r}")
         self.lr = float(lr)
         self.lr_memory = float(lr_memory)
+        if loss not in ("one-step", "multi-step"):
+            raise ValueError(f"loss: expected 'one-step' or 'multi-step', got {loss!r}")
+        if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+            raise ValueError(f"window: expected a positive number of steps, got {window!r}")
+        if optimizer not in ("sgd", "adam"):
+            raise ValueError(f"optimizer: expected 'sgd' or 'adam', got {optimizer!r}")
+        self.loss, self.window, self.optimizer = loss, int(window), optimizer
         self.net = SNMNN(n_inputs=F.n_features(self.features), n_outputs=3, hidden=hidden,
                          gamma=gamma, norm=norm, power_iterations=power_iterations,
                          output_memory=output_memory, seed=seed)
@@ -282,7 +290,8 @@ class Estimator:
         return {"gamma": c["gamma"], "hidden": list(c["hidden"]), "features": self.features,
                 "target": self.target, "rate_hz": self.rate_hz, "norm": c["norm"],
                 "output_memory": bool(c["output_memory"]), "seed": int(c["seed"]), "lr": self.lr,
-                "lr_memory": self.lr_memory, "power_iterations": int(c["power_iterations"])}
+                "lr_memory": self.lr_memory, "power_iterations": int(c["power_iterations"]),
+                "loss": self.loss, "window": self.window, "optimizer": self.optimizer}
 
     @property
     def gamma(self) -> float | None:
@@ -363,9 +372,32 @@ class Estimator:
                           "the estimator records none", stacklevel=2)
         self.x_scaler = F.Scaler.fit(x_all)
         self.y_scaler = F.Scaler.fit(y_all)
+        extra: dict[str, Any] = {"optimizer": self.optimizer}
+        if self.loss == "multi-step":
+            extra.update(loss="multi-step", window=self.window, feedback=self.feedback())
         return self.net.fit(self.x_scaler.transform(x_all), self.y_scaler.transform(y_all),
                             epochs=epochs, lr=self.lr, lr_memory=self.lr_memory,
-                            segments=[len(x) for x in xs], callback=callback, progress=progress)
+                            segments=[len(x) for x in xs], callback=callback, progress=progress,
+                            **extra)
+
+    def feedback(self) -> dict[str, Any]:
+        """How the network's output becomes its previous-position input in free
+        mode, in its standardised units (the core's affine feedback model):
+        input column i = d * (its previous value) + alpha * output i + beta.
+
+        Target "position": the previous position is the output itself
+        (d = 0, alpha = sigma_y / sigma_x, beta = (mu_y - mu_x) / sigma_x);
+        target "delta": it integrates the predicted displacement
+        (d = 1, alpha = sigma_y / sigma_x, beta = mu_y / sigma_x).
+        """
+        self._check_fitted()
+        assert self.x_scaler is not None and self.y_scaler is not None
+        mx, sx = self.x_scaler.mean[:3], self.x_scaler.std[:3]
+        my, sy = self.y_scaler.mean, self.y_scaler.std
+        delta = self.target == "delta"
+        return {"cols": [0, 1, 2], "outputs": [0, 1, 2], "d": [1.0 if delta else 0.0] * 3,
+                "alpha": (sy / sx).tolist(),
+                "beta": ((my / sx) if delta else ((my - mx) / sx)).tolist()}
 
     # -- inference -----------------------------------------------------------
     def stepper(self, log: Any) -> Stepper:

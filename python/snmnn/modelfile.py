@@ -27,7 +27,7 @@ import numpy as np
 FORMAT = "snmnn"
 VERSION = 1
 
-__all__ = ["FORMAT", "VERSION", "read_model_file", "write_model_file"]
+__all__ = ["FORMAT", "VERSION", "read_kind", "read_model_file", "write_model_file"]
 
 
 def write_model_file(path: str | os.PathLike[str], kind: str, meta: dict[str, Any],
@@ -82,3 +82,22 @@ def read_model_file(path: str | os.PathLike[str], kind: str) -> tuple[dict[str, 
         if v.dtype.kind not in "fiu":
             raise ValueError(f"{name}: array {k!r} has dtype {v.dtype}, expected a numeric array")
     return meta, arrays
+
+
+def read_kind(path: str | os.PathLike[str]) -> str:
+    """The ``__kind__`` of a model file (reads only the header arrays).
+
+    Raises:
+        ValueError: not a readable snmnn model file. FileNotFoundError: no such file.
+    """
+    name = os.fspath(path)
+    if not os.path.exists(name):
+        raise FileNotFoundError(f"{name}: no such model file")
+    try:
+        with np.load(name, allow_pickle=False) as z:
+            fmt, kind = str(z["__format__"]), str(z["__kind__"])
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
+        raise ValueError(f"{name}: not a readable snmnn model file ({exc})") from None
+    if fmt != FORMAT:
+        raise ValueError(f"{name}: not an snmnn model file (format {fmt!r})")
+    return kind

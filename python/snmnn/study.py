@@ -44,6 +44,7 @@ __all__ = [
     "aggregate",
     "clean",
     "flight_name",
+    "hybrid",
     "leave_one_type_out",
     "load_crazyflie",
     "recommended",
@@ -132,20 +133,36 @@ class Config:
     epochs: int = 50
 
 
-def recommended(seed: int = 0, gamma: float | None = 1.0) -> HybridEstimator:
-    """The recommended estimator: physics in the loop with an SN-MNN residual.
+def hybrid(seed: int = 0, gamma: float | None = 1.0) -> HybridEstimator:
+    """Physics in the loop with an SN-MNN residual and the offset adaptation.
 
     ``HybridEstimator(gamma, hidden=[32], residual_features="vt",
-    adapt_s=6, center_targets=True)``, trained 10 epochs (chosen on a
-    validation split of the training flights of split seed 0: see
-    docs/estimators.md).
+    adapt_s=6, center_targets=True)``, trained :data:`HYBRID_EPOCHS` epochs
+    (chosen on a validation split of the training flights of split seed 0:
+    see docs/estimators.md).
     """
     return HybridEstimator(gamma=gamma, hidden=[32], residual_features="vt", adapt_s=6.0,
                            center_targets=True, seed=seed)
 
 
-#: Epochs of the recommended estimator.
-RECOMMENDED_EPOCHS = 10
+def recommended(seed: int = 0) -> HybridEstimator:
+    """The recommended estimator, chosen by the measurements of docs/estimators.md.
+
+    Eq. (1) with c and k_d fitted on the training flights, integrating
+    position and velocity, with the residual acceleration's offset measured
+    over the last 6 s before the outage and held through it; no network
+    (``HybridEstimator(zero_residual=True, adapt_s=6)``; fitting takes no
+    epochs). Over 2 s outages on the real flights it beat every baseline
+    and the SN-MNN variants tied it; over 10 s the SN-MNN residual made it
+    worse. ``seed`` is accepted for symmetry (nothing random is drawn).
+    """
+    return HybridEstimator(zero_residual=True, adapt_s=6.0, seed=seed)
+
+
+#: Epochs of :func:`hybrid` (the residual network).
+HYBRID_EPOCHS = 10
+#: Epochs of :func:`recommended` (no network to train).
+RECOMMENDED_EPOCHS = 0
 
 
 def ablation(epochs: int = 50) -> list[Config]:
@@ -157,7 +174,8 @@ def ablation(epochs: int = 50) -> list[Config]:
     5. ``hybrid, no adaptation``: Eq. (1) integrates (p, v), an SN-MNN residual.
     6. ``physics + adaptation``: Eq. (1) with the residual offset adapted while
        the fix is there, no network.
-    7. ``hybrid + adaptation``: 6 plus the SN-MNN residual (:func:`recommended`).
+    7. ``hybrid + adaptation``: 6 plus the SN-MNN residual (:func:`hybrid`).
+    6 is :func:`recommended`.
     """
     return [
         Config("paper SN-MNN", lambda s: Estimator(gamma=1.0, hidden=[100], seed=s), epochs),
@@ -168,10 +186,9 @@ def ablation(epochs: int = 50) -> list[Config]:
                                                         features="thrust", seed=s), epochs),
         Config("hybrid, no adaptation", lambda s: HybridEstimator(gamma=1.0, hidden=[32],
                                                                   residual_features="vt", seed=s),
-               RECOMMENDED_EPOCHS),
-        Config("physics + adaptation", lambda s: HybridEstimator(zero_residual=True, adapt_s=6.0, seed=s),
-               0),
-        Config("hybrid + adaptation", recommended, RECOMMENDED_EPOCHS),
+               HYBRID_EPOCHS),
+        Config("physics + adaptation", recommended, RECOMMENDED_EPOCHS),
+        Config("hybrid + adaptation", hybrid, HYBRID_EPOCHS),
     ]
 
 
