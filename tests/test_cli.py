@@ -58,9 +58,18 @@ def test_simulate_train_evaluate_info_sweep(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "duration" in res.stdout and "rpm" in res.stdout and "acc" in res.stdout
     model = tmp_path / "m.snmnn"
-    res = run("train", *logs[:2], "-o", str(model), "--epochs", "2", "--hidden", "8", "--no-progress")
+    res = run("train", *logs[:2], "-o", str(model), "--estimator", "paper", "--epochs", "2",
+              "--hidden", "8", "--no-progress")
     assert res.returncode == 0, res.stderr
     assert model.stat().st_size > 0 and "Lipschitz bound" in res.stdout
+    rec = tmp_path / "rec.snmnn"
+    res = run("train", *logs[:2], "-o", str(rec), "--no-progress")  # the recommended estimator
+    assert res.returncode == 0, res.stderr
+    assert "recommended estimator" in res.stdout and "c = " in res.stdout
+    res = run("evaluate", str(rec), logs[2], "--windows", "2", "--no-fusion", "--out",
+              str(tmp_path / "ev_rec"), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    assert "| rec | free |" in res.stdout
     out = tmp_path / "ev"
     res = run("evaluate", str(model), logs[2], "--train", *logs[:2], "--windows", "2", "--out", str(out),
               "--no-progress")

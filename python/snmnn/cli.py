@@ -97,26 +97,40 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from snmnn import study
     from snmnn.estimator import Estimator
 
     logs = _load(args.logs, args.allow_commanded)
-    est = Estimator(gamma=args.gamma, hidden=args.hidden, features=args.features,
-                    target=args.target, rate_hz=args.rate, seed=args.seed, lr=args.lr)
-    loss = est.fit(logs, epochs=args.epochs, progress=not args.no_progress)
+    est: Any
+    if args.estimator == "recommended":
+        est = study.recommended(seed=args.seed)
+        est.fit(logs, epochs=study.RECOMMENDED_EPOCHS, progress=False)
+        p = est.physics
+        print(f"fitted the recommended estimator (Eq. (1) physics with residual-offset adaptation) "
+              f"on {len(logs)} flight(s): c = {p.c:.4g} m/s^2, k_d = {p.k_d:.4g} 1/s")
+    elif args.estimator == "hybrid":
+        est = study.hybrid(seed=args.seed, gamma=args.gamma)
+        loss = est.fit(logs, epochs=args.epochs, progress=not args.no_progress)
+        print(f"trained the hybrid (physics + SN-MNN residual, gamma {args.gamma}) on {len(logs)} "
+              f"flight(s) for {len(loss)} epochs")
+    else:
+        est = Estimator(gamma=args.gamma, hidden=args.hidden, features=args.features,
+                        target=args.target, rate_hz=args.rate, seed=args.seed, lr=args.lr)
+        loss = est.fit(logs, epochs=args.epochs, progress=not args.no_progress)
+        print(f"trained {est!r} on {len(logs)} flight(s) for {len(loss)} epochs; final loss "
+              f"{loss[-1]:.4g} (standardised MSE); Lipschitz bound {est.net.lipschitz_bound():.4g}")
     est.save(args.output)
-    print(f"trained {est!r} on {len(logs)} flight(s) for {len(loss)} epochs; "
-          f"final loss {loss[-1]:.4g} (standardised MSE); Lipschitz bound {est.net.lipschitz_bound():.4g}")
     print(f"wrote {args.output}")
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from snmnn.estimator import Estimator
     from snmnn.evaluate import compare
+    from snmnn.models import load_model
 
     if not Path(args.model).is_file():
         raise CliError(f"{args.model}: no such model file")
-    est = Estimator.load(args.model)
+    est = load_model(args.model)
     test = _load(args.logs, args.allow_commanded)
     train = _load(args.train, args.allow_commanded) if args.train else []
     comp = compare(train, test, estimators={Path(args.model).stem: est}, windows=args.windows,
@@ -196,7 +210,11 @@ def cmd_live(args: argparse.Namespace) -> int:
                         format="%(asctime)s %(levelname)s %(message)s")
     if not Path(args.model).is_file():
         raise CliError(f"{args.model}: no such model file")
-    est = Estimator.load(args.model)
+    try:
+        est = Estimator.load(args.model)
+    except ValueError as exc:
+        raise CliError(f"{exc}; snmnn live runs the SN-MNN Estimator "
+                       "(snmnn train --estimator paper)") from None
     if args.calibrate:
         accuracy = calibrate_accuracy(est, _load(args.calibrate))
     elif args.accuracy:
@@ -271,6 +289,10 @@ def _parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("train", help="train an estimator on flight logs")
     sp.add_argument("logs", nargs="+", metavar="LOG")
+    sp.add_argument("--estimator", choices=["recommended", "hybrid", "paper"], default="recommended",
+                    help="recommended: Eq. (1) physics with residual-offset adaptation (the best "
+                    "measured, docs/estimators.md); hybrid: the same with an SN-MNN residual; "
+                    "paper: the paper's SN-MNN (the only kind snmnn live and export_c run)")
     sp.add_argument("-o", "--output", required=True, help="model file to write")
     sp.add_argument("--gamma", type=_gamma, default=1.0, help="Lipschitz bound, or 'none'")
     sp.add_argument("--lr", type=_positive(float), default=1e-3)

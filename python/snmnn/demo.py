@@ -2,9 +2,12 @@
 
 Simulates the paper's kind of data set (random manual-style flights plus
 autonomous squares and circles, a 1.1 kg 250-size quadrotor in mild wind),
-splits it 3:2 by flight, trains the SN-MNN (gamma = 1) and the plain MNN,
-evaluates both against the baselines of SPEC §4 in teacher, free and fused
-modes, and writes the table (Markdown, CSV, JSON) and the figures.
+splits it 3:2 by flight, trains the SN-MNN (gamma = 1) and the plain MNN in
+the paper's configuration and fits the recommended estimator
+(:func:`snmnn.study.recommended`: Eq. (1) physics with the residual
+acceleration's offset adapted before each outage; docs/estimators.md says
+why), evaluates them against the baselines of SPEC §4 in teacher, free and
+fused modes, and writes the table (Markdown, CSV, JSON) and the figures.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from snmnn.estimator import Estimator
 from snmnn.evaluate import Comparison, compare
 from snmnn.logs import FlightLog, split_flights
 from snmnn.sim import simulate
+from snmnn.study import RECOMMENDED_EPOCHS, recommended
 
 __all__ = ["DemoConfig", "DemoResult", "demo_flights", "run_demo"]
 
@@ -68,6 +72,7 @@ class DemoResult:
     comparison: Comparison
     sn: Estimator
     mnn: Estimator
+    recommended: Any
     train: list[FlightLog]
     test: list[FlightLog]
     files: dict[str, Path] = field(default_factory=dict)
@@ -102,13 +107,23 @@ def _figures(res: DemoResult, out: Path, config: DemoConfig) -> None:
     inside = (sn_f.t > t0) & (sn_f.t <= t1)
     errors = {"SN-MNN (free)": np.where(inside, sn_f.error, np.nan),
               "MNN (free)": np.where(inside, mnn_f.error, np.nan)}
+    rec_st = res.recommended.stepper(log)
+    j0 = int(np.searchsorted(rec_st.t, t0, side="right")) - 1
+    j1 = int(np.searchsorted(rec_st.t, t1, side="right")) - 1
+    rec_free = rec_st.free(j0, j1)
+    rec_err = np.full(t.shape, np.nan)
+    rec_err[j0:j1] = np.linalg.norm(rec_free - rec_st.truth[j0 + 1 : j1 + 1], axis=1)
+    errors["recommended (free)"] = rec_err
     if config.fusion:
         from snmnn.fusion import replay
 
         fused = replay(log, res.sn, outage=(t0, t1))
-        none = replay(log, "gps", outage=(t0, t1))
+        rec_fused = replay(log, res.recommended, outage=(t0, t1))
+        none = replay(log, "gps", outage=(t0, t1), rate_hz=res.sn.rate_hz)
         tracks["SN-MNN + EKF (outage)"] = fused.pos
-        for label, r in (("SN-MNN + EKF", fused), ("EKF IMU+baro", none)):
+        tracks["recommended + EKF (outage)"] = rec_fused.pos
+        for label, r in (("SN-MNN + EKF", fused), ("recommended + EKF", rec_fused),
+                         ("EKF IMU+baro", none)):
             e = np.linalg.norm(r.error(), axis=1)
             errors[label] = np.interp(t, r.t, e)
     res.files["trajectory"] = out / "trajectory.png"
@@ -150,14 +165,18 @@ def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
     mnn = Estimator(gamma=None, hidden=list(cfg.hidden), seed=cfg.seed)
     for est in (sn, mnn):
         est.fit(train, epochs=cfg.epochs, progress=progress)
+    rec = recommended(seed=cfg.seed)
+    rec.fit(train, epochs=RECOMMENDED_EPOCHS, progress=False)
     seconds["train"] = time.perf_counter() - tic
 
     tic = time.perf_counter()
-    comp = compare(train, test, estimators={"SN-MNN": sn, "MNN": mnn}, windows=cfg.windows,
+    comp = compare(train, test, estimators={"SN-MNN": sn, "MNN": mnn, "recommended": rec},
+                   windows=cfg.windows,
                    fusion=None if cfg.fusion else False, progress=progress)
     seconds["evaluate"] = time.perf_counter() - tic
 
-    res = DemoResult(comparison=comp, sn=sn, mnn=mnn, train=list(train), test=list(test))
+    res = DemoResult(comparison=comp, sn=sn, mnn=mnn, recommended=rec, train=list(train),
+                     test=list(test))
     res.files["table.md"] = outdir / "table.md"
     res.files["table.md"].write_text(comp.to_markdown(), encoding="utf-8")
     res.files["table.csv"] = outdir / "table.csv"
@@ -175,6 +194,9 @@ def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
                   for k, v in rec.items()} for rec in comp.records()],
         "seconds": seconds,
         "lipschitz_bound": {"SN-MNN": sn.net.lipschitz_bound(), "MNN": mnn.net.lipschitz_bound()},
+        "recommended": {"estimator": "physics + residual-offset adaptation (snmnn.study.recommended)",
+                        "c": rec.physics.c if rec.physics is not None else None,
+                        "k_d": rec.physics.k_d if rec.physics is not None else None},
     }
     res.files["results.json"] = outdir / "results.json"
     res.files["results.json"].write_text(json.dumps(summary, indent=2), encoding="utf-8")
