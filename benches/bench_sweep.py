@@ -1,6 +1,6 @@
 """gamma sweep on a thread pool of 1 and of 2 workers (the Rust training releases the GIL).
 
-Four sweep points (gammas 0.5, 1, 2, None; 11-100-3, 10 epochs) on six
+Four sweep points (gammas 0.5, 1, 2, None; 11-100-3, 50 epochs) on six
 simulated 60 s flights, once with ThreadPoolExecutor(1) and once with
 ThreadPoolExecutor(2), in the same run; prints wall times and the speed-up.
 """
@@ -19,7 +19,7 @@ def main() -> None:
             for i, p in enumerate(["random", "random", "square", "circle", "random", "random"])]
     train, test = snmnn.split_flights(logs, ratio=(3, 2), seed=0)
     gammas = [0.5, 1.0, 2.0, None]
-    opts = {"epochs": 10, "windows": (2.0, 10.0), "progress": False, "fusion": False}
+    opts = {"epochs": 50, "windows": (2.0, 10.0), "progress": False, "fusion": False}
     times = {}
     tables = {}
     for workers in (1, 2):
