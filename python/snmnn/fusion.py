@@ -544,11 +544,15 @@ def replay_windows(
     out: list[list[FusionResult]] = []
     for src in sources:
         row = []
-        for t0, t1 in wins:
+        for i, (t0, t1) in enumerate(wins):
             is_est = src is not None and not isinstance(src, str)
-            res, _ = _replay(log, "gps" if src is None else src, outage=(t0, t1),
-                             rate_hz=None if is_est else rate_hz, start=checkpoints[t0], stop=t1,
-                             **common)  # type: ignore[arg-type]
+            with warnings.catch_warnings():
+                # what a log lacks was said by the first pass; say it once
+                if i > 0:
+                    warnings.simplefilter("ignore")
+                res, _ = _replay(log, "gps" if src is None else src, outage=(t0, t1),
+                                 rate_hz=None if is_est else rate_hz, start=checkpoints[t0],
+                                 stop=t1, **common)  # type: ignore[arg-type]
             row.append(res)
         out.append(row)
     return out
