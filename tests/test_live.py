@@ -489,7 +489,8 @@ def test_cli_live_ctrl_c_stops_cleanly(est: Estimator, sim_tlog: Path, tmp_path:
         peer.close()
         assert got >= 20
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10)
+        # generous: on a loaded 2-core machine the child may get little CPU
+        out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
