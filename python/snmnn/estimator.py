@@ -226,6 +226,27 @@ class Stepper:
         return out
 
 
+def track_of(st: Any, mode: str, outage_start: float | None) -> Track:
+    """The :class:`Track` of a stepper (any estimator's: ``warm``, ``free``,
+    ``t``, ``truth``) in teacher or free mode; see :meth:`Estimator.predict`."""
+    n = len(st)
+    if mode == "teacher":
+        if outage_start is not None:
+            raise ValueError("outage_start: only meaningful in free mode")
+        pos = st.warm(n)
+    else:
+        j0 = 0
+        if outage_start is not None:
+            o = float(outage_start)
+            if not (np.isfinite(o) and st.t[0] <= o < st.t[-1]):
+                raise ValueError(f"outage_start: must lie in [{st.t[0]}, {st.t[-1]}) s, got "
+                                 f"{outage_start!r}")
+            j0 = int(np.searchsorted(st.t, o, side="right")) - 1
+        pos = np.vstack([st.warm(j0 + 1), st.free(j0)])
+    return Track(t=st.t[1:].copy(), pos=pos, truth=st.truth[1:].copy(), mode=mode,
+                 outage_start=None if outage_start is None else float(outage_start))
+
+
 class Estimator:
     """GPS-free position estimator: features -> standardisation -> SN-MNN -> metres.
 
@@ -426,23 +447,7 @@ class Estimator:
         """
         if mode not in MODES:
             raise ValueError(f"mode: expected one of {list(MODES)}, got {mode!r}")
-        st = self.stepper(log)
-        n = len(st)
-        if mode == "teacher":
-            if outage_start is not None:
-                raise ValueError("outage_start: only meaningful in free mode")
-            pos = st.warm(n)
-        else:
-            j0 = 0
-            if outage_start is not None:
-                o = float(outage_start)
-                if not (np.isfinite(o) and st.t[0] <= o < st.t[-1]):
-                    raise ValueError(f"outage_start: must lie in [{st.t[0]}, {st.t[-1]}) s, got "
-                                     f"{outage_start!r}")
-                j0 = int(np.searchsorted(st.t, o, side="right")) - 1
-            pos = np.vstack([st.warm(j0 + 1), st.free(j0)])
-        return Track(t=st.t[1:].copy(), pos=pos, truth=st.truth[1:].copy(), mode=mode,
-                     outage_start=None if outage_start is None else float(outage_start))
+        return track_of(self.stepper(log), mode, outage_start)
 
     # -- export --------------------------------------------------------------
     def export_c(self, path: str | os.PathLike[str], dtype: str = "float64", name: str = "snmnn") -> Any:

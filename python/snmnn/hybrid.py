@@ -58,7 +58,7 @@ import numpy as np
 
 from snmnn import features as F
 from snmnn.baselines import Physics, causal_velocity, velocity
-from snmnn.estimator import Track, prepare_log
+from snmnn.estimator import Track, prepare_log, track_of
 from snmnn.mnn import SNMNN
 from snmnn.modelfile import read_model_file, write_model_file
 
@@ -457,23 +457,7 @@ class HybridEstimator:
         """Predicted trajectory of one flight (as :meth:`snmnn.Estimator.predict`)."""
         if mode not in ("teacher", "free"):
             raise ValueError(f"mode: expected 'teacher' or 'free', got {mode!r}")
-        st = self.stepper(log)
-        n = len(st)
-        if mode == "teacher":
-            if outage_start is not None:
-                raise ValueError("outage_start: only meaningful in free mode")
-            pos = st.warm(n)
-        else:
-            j0 = 0
-            if outage_start is not None:
-                o = float(outage_start)
-                if not (np.isfinite(o) and st.t[0] <= o < st.t[-1]):
-                    raise ValueError(f"outage_start: must lie in [{st.t[0]}, {st.t[-1]}) s, got "
-                                     f"{outage_start!r}")
-                j0 = int(np.searchsorted(st.t, o, side="right")) - 1
-            pos = np.vstack([st.warm(j0 + 1), st.free(j0)])
-        return Track(t=st.t[1:].copy(), pos=pos, truth=st.truth[1:].copy(), mode=mode,
-                     outage_start=None if outage_start is None else float(outage_start))
+        return track_of(self.stepper(log), mode, outage_start)
 
     # -- persistence -----------------------------------------------------------
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
