@@ -1,9 +1,9 @@
 //! Geodetic <-> ECEF, with Vermeille's closed-form inverse.
 
-use std::f64::consts::{FRAC_PI_6, PI};
+use std::f64::consts::FRAC_PI_6;
 
 use super::kernels::{
-    atan2, atan_unit, div_f_dd, inv_cbrt_pos, two_prod, unit_sin_cos, Dd, Real, CBRT_MAX, CBRT_MIN,
+    atan2, div_f_dd, inv_cbrt_pos, two_prod, unit_sin_cos, Dd, Real, CBRT_MAX, CBRT_MIN,
 };
 use super::Ellipsoid;
 
@@ -92,8 +92,9 @@ pub(crate) fn outside_evolute<T: Real>(x: T, y: T, z: T, a: f64, e2: f64) -> ([T
     let s = k(e4) * p * q;
     let evolute = k(8.0) * r * r * r + s;
     // sqrt(s) = e^2 sqrt(p q) from rho, which is needed anyway: one square root fewer.
-    let rho_dd = two_prod(x, x).add(two_prod(y, y)).sqrt();
-    let sqrt_s = k(e2 * (1.0 - e2).sqrt()) * (rho_dd.value() * inv_a) * (z.abs() * inv_a);
+    let rho2 = two_prod(x, x).add(two_prod(y, y));
+    let rho = rho2.hi.sqrt();
+    let sqrt_s = k(e2 * (1.0 - e2).sqrt()) * (rho * inv_a) * (z.abs() * inv_a);
     let c = evolute.sqrt() + sqrt_s;
     let ok = T::and(
         evolute.gt(k(0.0)),
@@ -104,48 +105,49 @@ pub(crate) fn outside_evolute<T: Real>(x: T, y: T, z: T, a: f64, e2: f64) -> ([T
     let l = c * inv_l * inv_l;
     let m = l + r * inv_l;
     let u = k(1.5) * r * r * inv_l * inv_l + k(0.5) * m * m;
-    (finish(x, y, z, rho_dd, a, e2, u, q), ok)
+    (finish(x, y, z, rho2, rho, a, e2, u, q), ok)
 }
 
 /// From Vermeille's `u` (and `q`) to `[lat, lon, h]`: shared by both cases.
+/// `rho2` is `x^2 + y^2` in double-double, `rho` its square root.
+///
+/// The paper's `D = k rho / (k + e^2)` is never formed: the direction of the
+/// ellipsoid normal is `(c, s) = (k rho, g z)`, `g = k + e^2`, proportional to
+/// `(D, z)` without the division. `lat = atan2(s, c)`, and the height of
+/// [`ecef_to_geodetic`] in that direction is
+/// `h = (k rho^2 + g z^2 - a sqrt(c^2 + (1 - e^2) s^2)) / sqrt(c^2 + s^2)`,
+/// where `k rho^2`, `c^2 = k^2 rho^2` and `s = g z` are formed from `rho2` in
+/// double-double, so that `rho` itself need not be.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn finish<T: Real>(x: T, y: T, z: T, rho_dd: Dd<T>, a: f64, e2: f64, u: T, q: T) -> [T; 3] {
+fn finish<T: Real>(x: T, y: T, z: T, rho2: Dd<T>, rho: T, a: f64, e2: f64, u: T, q: T) -> [T; 3] {
     let c = T::splat;
     let v = (u * u + c(e2 * e2) * q).sqrt();
-    let w = c(e2) * (u + v - q) / (c(2.0) * v);
-    let k = (u + v) / ((w * w + u + v).sqrt() + w);
-    let rho = rho_dd.value();
-    let d = k * rho / (k + c(e2));
-    let l = (d * d + z * z).sqrt();
-    // The paper's lat = 2 atan(Z / (D + sqrt(D^2 + Z^2))); |Z / (D + L)| <= 1.
-    let lat = c(2.0) * atan_unit(z / (d + l));
-    // h = (rho D + Z^2 - a sqrt(D^2 + (1 - e^2) Z^2)) / L, see ecef_to_geodetic.
-    let z2 = two_prod(z, z);
-    let m = two_prod(d, d)
-        .add(z2)
-        .add(z2.mul_f(c(e2)).neg())
-        .sqrt()
+    // The paper's w = e^2 (u + v - q) / (2 v), k = (u + v) / (sqrt(w^2 + u + v) + w),
+    // with the division by 2 v cleared: one division fewer.
+    let uv = u + v;
+    let nw = c(e2) * (uv - q);
+    let two_v = c(2.0) * v;
+    let k = uv * two_v / ((nw * nw + two_v * two_v * uv).sqrt() + nw);
+    let g = k + c(e2);
+    let lat = atan2(g * z, k * rho);
+    let krho2 = rho2.mul_f(k);
+    let c2 = krho2.mul_f(k);
+    let s_dd = two_prod(g, z);
+    let s2 = s_dd.mul(s_dd);
+    let m = c2
+        .add(s2)
+        .add(s2.mul_f(c(e2)).neg())
+        .sqrt_fast()
         .mul_f(c(a));
-    let num = rho_dd.mul_f(d).add(z2).add(m.neg());
-    [lat, longitude(x, y, rho), num.value() / l]
+    let num = krho2.add(s_dd.mul_f(z)).add(m.neg());
+    let l = c2.add(s2).hi.sqrt();
+    [lat, atan2(y, x), num.value() / l]
 }
 
-/// `atan2(y, x)` in (-pi, pi] given `rho = hypot(x, y)`: the paper's
-/// `2 atan(y / (x + rho))` for `x >= 0`, and `+-pi - 2 atan(y / (rho - x))`
-/// for `x < 0`, where the first form would cancel. One division, `|t| <= 1`.
-#[inline(always)]
-fn longitude<T: Real>(x: T, y: T, rho: T) -> T {
-    let c = T::splat;
-    let den = rho + x.abs();
-    let t = T::select(den.gt(c(0.0)), y / den, c(0.0));
-    let half = c(2.0) * atan_unit(t);
-    let pi = T::select(y.lt(c(0.0)), c(-PI), c(PI));
-    T::select(x.lt(c(0.0)), pi - half, half)
-}
-
-fn rho_dd(x: f64, y: f64) -> Dd {
-    two_prod(x, x).add(two_prod(y, y)).sqrt()
+/// `x^2 + y^2` in double-double and `hypot(x, y)`, for [`finish`].
+fn rho2_rho(x: f64, y: f64) -> (Dd, f64) {
+    (two_prod(x, x).add(two_prod(y, y)), x.hypot(y))
 }
 
 /// The cases [`outside_evolute`] leaves: inside the evolute (within about
@@ -163,23 +165,17 @@ fn near_centre(x: f64, y: f64, z: f64, a: f64, e2: f64) -> [f64; 3] {
         // Outside the evolute after all, with the cube root out of the fast range.
         let l = (evolute.sqrt() + s.sqrt()).cbrt();
         let m = l + r / l;
-        finish(
-            x,
-            y,
-            z,
-            rho_dd(x, y),
-            a,
-            e2,
-            1.5 * r * r / (l * l) + 0.5 * m * m,
-            q,
-        )
+        let (rho2, rho) = rho2_rho(x, y);
+        let u = 1.5 * r * r / (l * l) + 0.5 * m * m;
+        finish(x, y, z, rho2, rho, a, e2, u, q)
     } else if q != 0.0 {
         // On or inside the evolute (r < 0): the trigonometric root.
         let t = (2.0 / 3.0)
             * s.sqrt()
                 .atan2((-evolute).sqrt() + (-8.0 * r * r * r).sqrt());
         let u = -4.0 * r * t.sin() * (FRAC_PI_6 + t).cos();
-        finish(x, y, z, rho_dd(x, y), a, e2, u, q)
+        let (rho2, rho) = rho2_rho(x, y);
+        finish(x, y, z, rho2, rho, a, e2, u, q)
     } else {
         // The singular disc z = 0, p <= e^4: two mirror-image solutions, the
         // northern one is returned.

@@ -28,8 +28,6 @@ pub(crate) trait Real:
     /// `self * b + c` with one rounding.
     fn mul_add(self, b: Self, c: Self) -> Self;
     fn abs(self) -> Self;
-    /// `|self|` with the sign of `sign` (also for zeros).
-    fn copysign(self, sign: Self) -> Self;
     fn gt(self, other: Self) -> Self::Mask;
     fn lt(self, other: Self) -> Self::Mask;
     fn eq(self, other: Self) -> Self::Mask;
@@ -38,6 +36,8 @@ pub(crate) trait Real:
     fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
     /// `x^(-1/3)` to 3.5 %, from the bits (positive normal `x`).
     fn inv_cbrt_guess(self) -> Self;
+    /// `1 / x` to 12.5 %, from the bits (positive normal `x`).
+    fn recip_guess(self) -> Self;
 }
 
 impl Real for f64 {
@@ -57,10 +57,6 @@ impl Real for f64 {
     #[inline(always)]
     fn abs(self) -> f64 {
         f64::abs(self)
-    }
-    #[inline(always)]
-    fn copysign(self, sign: f64) -> f64 {
-        f64::copysign(self, sign)
     }
     #[inline(always)]
     fn gt(self, other: f64) -> bool {
@@ -89,6 +85,10 @@ impl Real for f64 {
     #[inline(always)]
     fn inv_cbrt_guess(self) -> f64 {
         f64::from_bits(0x553E_F0FF_289D_D796_u64.wrapping_sub(self.to_bits() / 3))
+    }
+    #[inline(always)]
+    fn recip_guess(self) -> f64 {
+        f64::from_bits(0x7FDE_6238_22FC_16E6_u64.wrapping_sub(self.to_bits()))
     }
 }
 
@@ -172,10 +172,6 @@ impl<const L: usize> Real for Lanes<L> {
         self.map(f64::abs)
     }
     #[inline(always)]
-    fn copysign(self, sign: Self) -> Self {
-        self.zip(sign, f64::copysign)
-    }
-    #[inline(always)]
     fn gt(self, o: Self) -> [bool; L] {
         self.test(o, |a, b| a > b)
     }
@@ -208,6 +204,10 @@ impl<const L: usize> Real for Lanes<L> {
     #[inline(always)]
     fn inv_cbrt_guess(self) -> Self {
         self.map(<f64 as Real>::inv_cbrt_guess)
+    }
+    #[inline(always)]
+    fn recip_guess(self) -> Self {
+        self.map(<f64 as Real>::recip_guess)
     }
 }
 
@@ -266,6 +266,32 @@ impl<T: Real> Dd<T> {
         let corr = T::select(r.eq(zero), zero, d / (T::splat(2.0) * r));
         fast_two_sum(r, corr)
     }
+
+    /// Square root like [`Dd::sqrt`], but the correction term `d / (2 r)`
+    /// (about `ulp(r) / 2`) uses `1 / r` to 3e-4 from [`recip_approx`]
+    /// instead of a division: its relative error is then below 1e-19, far
+    /// below what any caller keeps, and the divider is spared.
+    #[inline(always)]
+    pub fn sqrt_fast(self) -> Dd<T> {
+        let r = self.hi.sqrt();
+        let p = two_prod(r, r);
+        let d = ((self.hi - p.hi) - p.lo) + self.lo;
+        let zero = T::splat(0.0);
+        let corr = T::select(r.eq(zero), zero, d * recip_approx(r) * T::splat(0.5));
+        fast_two_sum(r, corr)
+    }
+}
+
+/// `1 / x` to a relative 3e-4 for positive normal `x` (finite for `x` from
+/// 1e-300 to 1e300): the bit-level guess and two Newton steps, no division.
+#[inline(always)]
+pub(crate) fn recip_approx<T: Real>(x: T) -> T {
+    let two = T::splat(2.0);
+    let mut y = x.recip_guess();
+    for _ in 0..2 {
+        y = y * (-x).mul_add(y, two);
+    }
+    y
 }
 
 /// `a / y` in double-double; `y` must be non-zero.
@@ -361,14 +387,9 @@ pub(crate) const CBRT_MAX: f64 = 1e290;
 
 const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
 
-/// `atan(t)` for `|t| <= 1` (larger `|t|` still works, less accurately).
+/// `atan(w)` for `|w| <= tan(pi / 8)`, by the polynomial of [`ATAN_COEFFS`].
 #[inline(always)]
-pub(crate) fn atan_unit<T: Real>(t: T) -> T {
-    let a = t.abs();
-    let one = T::splat(1.0);
-    let reduce = a.gt(T::splat(TAN_PI_8));
-    // atan(a) = pi/4 + atan((a - 1) / (a + 1)) moves a into [-tan(pi/8), 0].
-    let w = T::select(reduce, (a - one) / (a + one), a);
+fn atan_reduced<T: Real>(w: T) -> T {
     let z = w * w;
     // Horner with fused multiply-adds: one instruction per step where FMA is
     // compiled in (the batch loops), identical results elsewhere.
@@ -376,12 +397,15 @@ pub(crate) fn atan_unit<T: Real>(t: T) -> T {
     for c in ATAN_COEFFS[..10].iter().rev() {
         p = p.mul_add(z, T::splat(*c));
     }
-    let r = (w * z).mul_add(p, w);
-    T::select(reduce, T::splat(FRAC_PI_4) + r, r).copysign(t)
+    (w * z).mul_add(p, w)
 }
 
 /// `atan2(y, x)` in (-pi, pi] for finite arguments, within about 1 ulp;
 /// `atan2(0, 0) = 0` and `atan2(0, -x) = pi`.
+///
+/// One division: the octant reduction `atan(t) = pi/4 + atan((t - 1) / (t + 1))`
+/// of `t = num / den` is applied to the numerator and denominator first,
+/// `(num - den) / (num + den)`, which also rounds once fewer.
 #[inline(always)]
 pub(crate) fn atan2<T: Real>(y: T, x: T) -> T {
     let (ax, ay) = (x.abs(), y.abs());
@@ -389,8 +413,13 @@ pub(crate) fn atan2<T: Real>(y: T, x: T) -> T {
     let swap = ay.gt(ax);
     let num = T::select(swap, ax, ay);
     let den = T::select(swap, ay, ax);
-    let t = T::select(den.gt(zero), num / den, zero);
-    let r = atan_unit(t);
+    // 0 <= num <= den; reduce where num / den > tan(pi / 8).
+    let reduce = num.gt(T::splat(TAN_PI_8) * den);
+    let n = T::select(reduce, num - den, num);
+    let d = T::select(reduce, num + den, den);
+    let w = T::select(d.gt(zero), n / d, zero);
+    let r = atan_reduced(w);
+    let r = T::select(reduce, T::splat(FRAC_PI_4) + r, r);
     let r = T::select(swap, T::splat(FRAC_PI_2) - r, r);
     let r = T::select(x.lt(zero), T::splat(PI) - r, r);
     T::select(y.lt(zero), -r, r)
