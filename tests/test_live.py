@@ -457,14 +457,24 @@ def test_gps_time_round_trip() -> None:
         assert week * 604800 + ms / 1e3 == pytest.approx(unix - 315964800 + 18, abs=1e-3)
 
 
-def test_cli_live_ctrl_c_stops_cleanly(est: Estimator, sim_tlog: Path, tmp_path: Path) -> None:
+#: exec()s the CLI with SIGINT ignored (a disposition exec keeps)
+_WITH_SIGINT_IGNORED = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                        "os.execv(sys.executable, [sys.executable, '-m', 'snmnn.cli', *sys.argv[1:]])")
+
+
+@pytest.mark.parametrize("inherited", ["default", "ignored"])
+def test_cli_live_ctrl_c_stops_cleanly(est: Estimator, sim_tlog: Path, tmp_path: Path,
+                                       inherited: str) -> None:
+    # "ignored": started the way a non-interactive shell starts a background job
+    # (SIGINT inherited as ignored), where Python raises no KeyboardInterrupt
     model = tmp_path / "m.snmnn"
     est.save(model)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "snmnn.cli", "live", "--model", str(model),
+    launcher = ["-m", "snmnn.cli"] if inherited == "default" else ["-c", _WITH_SIGINT_IGNORED]
+    proc = subprocess.Popen([sys.executable, *launcher, "live", "--model", str(model),
                              "--connect", f"udpin:127.0.0.1:{port}", "--omega-max", "24000",
                              "--send-rate", "50", "--status-every", "0.2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)

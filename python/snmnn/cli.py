@@ -244,6 +244,10 @@ def cmd_live(args: argparse.Namespace) -> int:
     stop = threading.Event()
     if hasattr(signal, "SIGUSR1"):
         signal.signal(signal.SIGUSR1, lambda *_: live.command_outage(not live.commanded))
+    # Ctrl-C and SIGTERM stop the loop cleanly; installed explicitly because a
+    # process started in the background by a non-interactive shell inherits
+    # SIGINT as ignored, and Python then never raises KeyboardInterrupt
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
     if hasattr(signal, "SIGTERM"):
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
     stats = link.run(stop, duration_s=args.duration)
