@@ -33,11 +33,10 @@ import numpy as np
 
 from snmnn import features as F
 from snmnn.mnn import SNMNN
-from snmnn.modelfile import read_model_file, write_model_file
+from snmnn.modelfile import Persistent
 
 __all__ = ["MODES", "Estimator", "Stepper", "Track"]
 
-_KIND = "Estimator"
 #: Prediction modes of :meth:`Estimator.predict`.
 MODES = ("teacher", "free")
 
@@ -247,7 +246,7 @@ def track_of(st: Any, mode: str, outage_start: float | None) -> Track:
                  outage_start=None if outage_start is None else float(outage_start))
 
 
-class Estimator:
+class Estimator(Persistent):
     """GPS-free position estimator: features -> standardisation -> SN-MNN -> metres.
 
     Args:
@@ -268,6 +267,8 @@ class Estimator:
         >>> est.fit(train_logs, epochs=50)                 # doctest: +SKIP
         >>> track = est.predict(test_log, mode="free", outage_start=10.0)  # doctest: +SKIP
     """
+
+    MODEL_KIND = "Estimator"
 
     def __init__(self, gamma: float | None = 1.0, hidden: Sequence[int] = (100,),
                  features: str = "paper", target: str = "position", rate_hz: float = 50.0,
@@ -505,28 +506,3 @@ class Estimator:
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{source}: invalid Estimator data ({exc})") from None
         return est
-
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Writes the estimator (configuration, scalers, network) to a model file.
-
-        The file is an ``snmnn.modelfile`` archive of kind ``"Estimator"``: the
-        network's arrays under ``net.W1``, ``net.Q1``, ..., the scaler
-        statistics as ``x_mean``, ``x_std``, ``y_mean``, ``y_std`` and the
-        configuration in the JSON header.
-        """
-        meta, arrays = self._state()
-        write_model_file(path, _KIND, meta, arrays)
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> Estimator:
-        """Reads an estimator written by :meth:`save`; ValueError if malformed."""
-        meta, arrays = read_model_file(path, _KIND)
-        return cls._from_state(meta, arrays, source=os.fspath(path))
-
-    def __getstate__(self) -> dict[str, Any]:
-        meta, arrays = self._state()
-        return {"meta": meta, "arrays": arrays}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        other = self._from_state(state["meta"], state["arrays"])
-        self.__dict__.update(other.__dict__)

@@ -50,7 +50,6 @@ unchanged. In free mode d = 0 and the estimator dead reckons.
 from __future__ import annotations
 
 import copy
-import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -60,11 +59,10 @@ from snmnn import features as F
 from snmnn.baselines import Physics, causal_velocity, velocity
 from snmnn.estimator import Track, prepare_log, track_of
 from snmnn.mnn import SNMNN
-from snmnn.modelfile import read_model_file, write_model_file
+from snmnn.modelfile import Persistent
 
 __all__ = ["RESIDUAL_FEATURES", "HybridEstimator", "HybridStepper", "residual_inputs"]
 
-_KIND = "HybridEstimator"
 #: Residual feature set name -> its columns (all known without a position fix).
 RESIDUAL_FEATURES: dict[str, tuple[str, ...]] = {
     "vt": ("vel", "thrust"),
@@ -284,7 +282,7 @@ class HybridStepper:
         return out
 
 
-class HybridEstimator:
+class HybridEstimator(Persistent):
     """Physics dead reckoning (Eq. 1, fitted c and k_d) plus an SN-MNN residual acceleration.
 
     Args:
@@ -308,6 +306,8 @@ class HybridEstimator:
         seed: the network's initialisation and shuffling.
         lr, lr_memory: learning rates (plain SGD, one update per sample).
     """
+
+    MODEL_KIND = "HybridEstimator"
 
     def __init__(self, gamma: float | None = 1.0, hidden: Sequence[int] = (32,),
                  residual_features: str = "vtrq", rate_hz: float = 50.0, smooth_s: float = 0.1,
@@ -488,22 +488,3 @@ class HybridEstimator:
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{source}: invalid HybridEstimator data ({exc})") from None
         return est
-
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Writes the estimator (configuration, physics, scalers, network) to a model file."""
-        meta, arrays = self._state()
-        write_model_file(path, _KIND, meta, arrays)
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> HybridEstimator:
-        """Reads an estimator written by :meth:`save`; ValueError if malformed."""
-        meta, arrays = read_model_file(path, _KIND)
-        return cls._from_state(meta, arrays, source=os.fspath(path))
-
-    def __getstate__(self) -> dict[str, Any]:
-        meta, arrays = self._state()
-        return {"meta": meta, "arrays": arrays}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        other = self._from_state(state["meta"], state["arrays"])
-        self.__dict__.update(other.__dict__)

@@ -14,11 +14,10 @@ from typing import Any
 import numpy as np
 
 from snmnn import _core
-from snmnn.modelfile import read_model_file, write_model_file
+from snmnn.modelfile import Persistent
 
 __all__ = ["SNMNN"]
 
-_KIND = "SNMNN"
 _UINT_KEYS = ("rng", "adam_t")
 
 
@@ -113,7 +112,7 @@ def _adam_options(optimizer: str, betas: Any, eps: Any) -> dict[str, Any]:
     return {"optimizer": optimizer, "beta1": b1, "beta2": b2, "eps": float(eps)}
 
 
-class SNMNN:
+class SNMNN(Persistent):
     """Spectrally normalised memory neuron network (SPEC §2).
 
     Args:
@@ -134,6 +133,8 @@ class SNMNN:
         >>> m = SNMNN(n_inputs=3, n_outputs=1, hidden=[8], gamma=1.0)
         >>> loss = m.fit(X, Y, epochs=5)          # doctest: +SKIP
     """
+
+    MODEL_KIND = "SNMNN"
 
     def __init__(self, n_inputs: int = 11, n_outputs: int = 3, hidden: Sequence[int] = (100,),
                  gamma: float | None = 1.0, norm: str = "exact", power_iterations: int = 1,
@@ -374,15 +375,8 @@ class SNMNN:
         return export_c(self, path, dtype=dtype, **kwargs)
 
     # -- persistence -------------------------------------------------------
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Writes the network to a model file (see ``snmnn.modelfile``)."""
-        write_model_file(path, _KIND, {"config": self.config, "history": self.history}, self.weights())
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> SNMNN:
-        """Reads a network written by ``save``; ValueError if malformed."""
-        meta, arrays = read_model_file(path, _KIND)
-        return cls._from_state(meta, arrays, source=os.fspath(path))
+    def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        return {"config": self.config, "history": self.history}, self.weights()
 
     @classmethod
     def _from_state(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], source: str = "state") -> SNMNN:
@@ -395,10 +389,3 @@ class SNMNN:
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{source}: invalid SNMNN data ({exc})") from None
         return net
-
-    def __getstate__(self) -> dict[str, Any]:
-        return {"meta": {"config": self.config, "history": self.history}, "arrays": self.weights()}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        other = self._from_state(state["meta"], state["arrays"])
-        self.__dict__.update(other.__dict__)

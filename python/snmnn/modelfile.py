@@ -9,7 +9,10 @@ read with ``allow_pickle=False`` so loading a file never runs code. It holds:
 * ``__meta__``: a JSON object (configuration, scaler statistics, ...);
 * any number of float64 / uint64 arrays named by the kind (for ``SNMNN``:
   ``W1..WL``, ``Q1..QL``, ``b1..bL``, ``a0..aL``, ``c``, the power-iteration
-  vectors ``uW1..``, ``uQ1..`` and the shuffling generator's state ``rng``).
+  vectors ``uW1..``, ``uQ1..`` and the shuffling generator's state ``rng``;
+  for ``Estimator`` the same under ``net.`` plus the scaler statistics
+  ``x_mean``, ``x_std``, ``y_mean``, ``y_std``; ``HybridEstimator`` adds its
+  fitted physics in the header).
 
 Anything else (a truncated archive, a missing key, an object array, a newer
 version) raises ValueError naming the file.
@@ -20,14 +23,14 @@ from __future__ import annotations
 import json
 import os
 import zipfile
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
 FORMAT = "snmnn"
 VERSION = 1
 
-__all__ = ["FORMAT", "VERSION", "read_kind", "read_model_file", "write_model_file"]
+__all__ = ["FORMAT", "VERSION", "Persistent", "read_kind", "read_model_file", "write_model_file"]
 
 
 def write_model_file(path: str | os.PathLike[str], kind: str, meta: dict[str, Any],
@@ -101,3 +104,42 @@ def read_kind(path: str | os.PathLike[str]) -> str:
     if fmt != FORMAT:
         raise ValueError(f"{name}: not an snmnn model file (format {fmt!r})")
     return kind
+
+
+class Persistent:
+    """Saving, loading and pickling through a model file of kind ``MODEL_KIND``.
+
+    A class provides ``_state() -> (meta, arrays)`` and the classmethod
+    ``_from_state(meta, arrays, source)`` (which raises ValueError naming
+    ``source`` on bad data); pickling goes through the same two, so a pickle
+    and a file always hold the same thing.
+    """
+
+    MODEL_KIND: str = ""
+
+    def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        raise NotImplementedError
+
+    @classmethod
+    def _from_state(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray],
+                    source: str = "state") -> Self:
+        raise NotImplementedError
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Writes this object to a model file (module docstring: the format)."""
+        meta, arrays = self._state()
+        write_model_file(path, self.MODEL_KIND, meta, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Self:
+        """Reads an object written by :meth:`save`; ValueError if malformed."""
+        meta, arrays = read_model_file(path, cls.MODEL_KIND)
+        return cls._from_state(meta, arrays, source=os.fspath(path))
+
+    def __getstate__(self) -> dict[str, Any]:
+        meta, arrays = self._state()
+        return {"meta": meta, "arrays": arrays}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        other = self._from_state(state["meta"], state["arrays"])
+        self.__dict__.update(other.__dict__)
