@@ -24,6 +24,7 @@ import numpy as np
 
 from snmnn.estimator import Estimator
 from snmnn.evaluate import Comparison, compare
+from snmnn.literals import Pattern
 from snmnn.logs import FlightLog, split_flights
 from snmnn.models import RECOMMENDED_EPOCHS, recommended
 from snmnn.sim import simulate
@@ -45,7 +46,7 @@ class DemoConfig:
         fusion: evaluate the fused (EKF) rows too.
     """
 
-    patterns: tuple[str, ...] = ("random",) * 6 + ("square", "square", "circle", "circle")
+    patterns: tuple[Pattern, ...] = ("random",) * 6 + ("square", "square", "circle", "circle")
     duration_s: float = 90.0
     epochs: int = 50
     hidden: tuple[int, ...] = (100,)
