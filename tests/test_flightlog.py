@@ -110,6 +110,22 @@ def test_resample_never_extrapolates() -> None:
             log.resample(bad)
 
 
+def test_resample_refuses_a_rate_that_would_exhaust_memory() -> None:
+    """A rate far above any sensor's (1e9 Hz on a 2 s log: 2e9 samples, over 100
+    GiB) is refused before anything is allocated, naming the rate and the size;
+    the estimators resample through this, so ``Estimator(rate_hz=1e9).fit`` too."""
+    import snmnn
+    from snmnn.logs.flightlog import RESAMPLE_MAX_BYTES
+
+    log = make_log(23, rate=10.0)
+    with pytest.raises(LogError, match=r"rate_hz: 1e\+09 Hz .* GiB.*lower rate"):
+        log.resample(1e9)
+    assert len(log.resample(1e5)) == 220_001  # 2.2 s at 100 kHz: large but allowed
+    assert 220_001 * 8 * 12 < RESAMPLE_MAX_BYTES
+    with pytest.raises(LogError, match="rate_hz"):
+        snmnn.Estimator(rate_hz=1e9).fit([log], epochs=1)
+
+
 def test_slerp_against_hand_values() -> None:
     t = np.array([0.0, 1.0])
     q = yaw_quat(np.array([0.0, np.pi / 2]))

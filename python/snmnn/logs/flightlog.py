@@ -60,6 +60,10 @@ OPTIONAL_STREAMS: dict[str, tuple[int, ...]] = {
 }
 REQUIRED_STREAMS: dict[str, tuple[int, ...]] = {"rpm": (4,), "pos": (3,), "quat": (4,)}
 RPM_SOURCES = ("measured", "commanded")
+# The largest log `resample` builds: a rate that would need more memory than this is
+# refused before anything is allocated (a 2 h flight at 1 kHz with every stream
+# takes about 1.5 GiB).
+RESAMPLE_MAX_BYTES = 4 * 2**30
 
 
 def _as_stream(name: str, value: Any, n: int | None, tail: tuple[int, ...], where: str) -> np.ndarray:
@@ -240,7 +244,8 @@ class FlightLog:
             hz: the new rate, Hz (> 0).
 
         Raises:
-            LogError: ``hz`` is not positive and finite, or yields < 2 samples.
+            LogError: ``hz`` is not positive and finite, yields < 2 samples, or
+                would make a log larger than ``RESAMPLE_MAX_BYTES``.
         """
         if not (isinstance(hz, int | float | np.floating | np.integer) and np.isfinite(hz) and hz > 0):
             raise LogError(f"{self._where()}rate_hz: must be a positive finite number, got {hz!r}")
@@ -248,6 +253,16 @@ class FlightLog:
         if n < 2:
             raise LogError(f"{self._where()}rate_hz: {hz} Hz gives fewer than 2 samples over "
                            f"{self.duration:.6g} s")
+        columns = 1 + sum(int(np.prod(v.shape[1:], dtype=np.int64))
+                          for v in [self.rpm, self.pos, self.quat,
+                                    *(getattr(self, k) for k in OPTIONAL_STREAMS),
+                                    *self.extra.values()] if v is not None)
+        if n * columns * 8 > RESAMPLE_MAX_BYTES:
+            raise LogError(f"{self._where()}rate_hz: {hz:g} Hz over {self.duration:.6g} s is "
+                           f"{n:,} samples of {columns} columns ({n * columns * 8 / 2**30:.3g} GiB), "
+                           f"more than the {RESAMPLE_MAX_BYTES / 2**30:g} GiB a resampled log may "
+                           f"take; use a lower rate (the log's own rate is about "
+                           f"{(len(self.t) - 1) / max(self.duration, 1e-300):.4g} Hz)")
         t = self.t[0] + np.arange(n) / float(hz)
         t = np.minimum(t, self.t[-1])  # guard the last sample against rounding past the end
         fields: dict[str, Any] = {"t": t}
