@@ -216,3 +216,23 @@ def test_evaluate_prints_one_notice_line_per_flight(tmp_path, crazyflie_files):
     assert len(owners) == len(set(owners)), lines  # one line per flight
     assert any("(x" in line for line in lines)  # repeats are counted, not repeated
     assert logs[2] in owners
+
+
+def test_train_hybrid_defaults_to_its_own_epochs(csv_logs, tmp_path, capsys, monkeypatch):
+    """--estimator hybrid trains models.HYBRID_EPOCHS epochs (what the study and
+    the tables use) unless --epochs is given, not the paper network's 50."""
+    from snmnn import models
+    from snmnn.hybrid import HybridEstimator
+
+    seen: list[int] = []
+
+    def record_fit(self, logs, *, epochs, progress=True):
+        seen.append(epochs)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(HybridEstimator, "fit", record_fit)
+    for extra, want in (([], models.HYBRID_EPOCHS), (["--epochs", "3"], 3)):
+        with pytest.raises(SystemExit):
+            main(["train", *csv_logs, "-o", str(tmp_path / "m"), "--estimator", "hybrid", *extra])
+        assert seen[-1] == want
+    assert models.HYBRID_EPOCHS != 50

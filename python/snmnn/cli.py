@@ -271,7 +271,9 @@ def cmd_train(args: argparse.Namespace) -> int:
             est.fit(logs, epochs=models.RECOMMENDED_EPOCHS, progress=False)
         elif args.estimator == "hybrid":
             est = models.hybrid(seed=args.seed, gamma=args.gamma)
-            loss = est.fit(logs, epochs=args.epochs, progress=not args.no_progress)
+            # the hybrid's residual network is trained HYBRID_EPOCHS unless --epochs is given
+            epochs = args.epochs if "epochs" in _given(args) else models.HYBRID_EPOCHS
+            loss = est.fit(logs, epochs=epochs, progress=not args.no_progress)
         elif args.estimator == "odometry":
             from snmnn.odometry import OdometryEstimator
 
@@ -444,6 +446,8 @@ def cmd_live(args: argparse.Namespace) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from snmnn.models import HYBRID_EPOCHS
+
     p = argparse.ArgumentParser(prog="snmnn", description="GPS-denied position estimation with "
                                 "spectrally normalised memory neuron networks.",
                                 formatter_class=_Help)
@@ -474,7 +478,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="what the network predicts: the next position or its change", action=act)
         sp.add_argument("--rate", type=_positive(float), default=50.0,
                         help="sample rate the logs are resampled to, Hz", action=act)
-        sp.add_argument("--epochs", type=_positive(int), default=50, help="training epochs", action=act)
+        sp.add_argument("--epochs", type=_positive(int), default=50,
+                        help="training epochs (train --estimator hybrid: "
+                             f"{HYBRID_EPOCHS} unless given)", action=act)
         sp.add_argument("--seed", type=int, default=0, help="seed of the weights and the shuffling")
 
     windows_help = "outage window lengths, s (each tiled over every test flight)"

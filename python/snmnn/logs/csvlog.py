@@ -1,29 +1,9 @@
-"""Reading CSV flight logs (the layout and the writer are in :mod:`snmnn.logs.csvformat`).
+"""Reading CSV flight logs: :func:`read_csv`.
 
-Layout written by :meth:`FlightLog.to_csv` and read by :func:`read_csv`::
-
-    # snmnn flight log v1
-    # omega_max=30000
-    # rpm_source=measured
-    # origin=lat0,lon0,h0                      (only when the log has one)
-    # t0=..., t0_clock=...                     (only when the log's meta has them)
-    t,w1,w2,w3,w4,x,y,z,qw,qx,qy,qz[,extra columns...]
-    0.0,0.66,0.67,...
-
-* ``t`` seconds; ``w1..w4`` rotor speeds normalised by ``omega_max``;
-  ``x, y, z`` ENU metres; ``qw..qz`` the body (FLU) -> world (ENU) quaternion.
-* Extra columns are the optional streams, named ``acc_x acc_y acc_z gyro_x
-  gyro_y gyro_z baro_alt mag_x mag_y mag_z gps_lat gps_lon gps_h vel_x vel_y
-  vel_z``, the log's ``extra`` arrays (``name`` for (N,), ``name_0 ..
-  name_{k-1}`` for (N, k)), and ``rpm_1..rpm_4``, the rotor speeds in rev/min.
-  ``w = rpm / omega_max`` does not always invert exactly in floating point
-  (``(r / o) * o != r`` for about 5 % of values), so the raw speeds are kept
-  to make the round trip bit-exact; the reader checks they agree with ``w``.
-* Every float is written with 17 significant digits (``repr`` precision).
-
-A plain numeric file with the 12 paper columns and no header is read too
-(``omega_max`` then comes from the option, else 1.0: rpm in units of the
-maximum speed). Comment lines start with ``#``.
+The layout (the paper's 12 columns, the header comments and the named extra
+columns) and the writer are in :mod:`snmnn.logs.csvformat`, whose docstring
+is the one description of the format. A plain numeric file with the 12 paper
+columns and no header is read too.
 """
 
 from __future__ import annotations
