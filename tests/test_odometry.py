@@ -29,7 +29,8 @@ class FilterpyOdometry:
     """The odometry filter's model on filterpy's ExtendedKalmanFilter (the test oracle).
 
     Same state, propagation (x = F x + B u, P = F P F^T + Q with filterpy's
-    ``predict``) and measurements (filterpy's Joseph-form ``update``, one
+    ``predict``; the Gauss-Markov wind's reversion to its mean is a column
+    of B; then the velocity prior's scalar updates) and measurements (filterpy's Joseph-form ``update``, one
     call per scalar measurement in the filter's order: drag x, drag y,
     thrust, barometer at every native sample; fixes per axis; the body
     velocity as one 3-D update with its full covariance).
@@ -63,9 +64,14 @@ class FilterpyOdometry:
         F[V:V + 3, B:B + 3] = -dt * rot
         F[P:P + 2, D:D + 2] = -0.5 * dt * dt * e[:2, :2]
         F[V:V + 2, D:D + 2] = -dt * e[:2, :2]
-        Bm = np.zeros((N_STATES, 3))
-        Bm[P:P + 3] = 0.5 * dt * dt * e
-        Bm[V:V + 3] = dt * e
+        tau = n.get("wind_tau", np.inf)
+        phi = np.exp(-dt / tau) if np.isfinite(tau) else 1.0
+        F[W:W + 2, W:W + 2] = phi * e[:2, :2]
+        # u = (R f - g e_z, 1): the last column is the wind's reversion to its mean
+        Bm = np.zeros((N_STATES, 4))
+        Bm[P:P + 3, :3] = 0.5 * dt * dt * e
+        Bm[V:V + 3, :3] = dt * e
+        Bm[W:W + 2, 3] = (1.0 - phi) * np.asarray(self.m.get("wind_mean", [0.0, 0.0]))
         Q = np.zeros((N_STATES, N_STATES))
         qa = np.diag(np.asarray(n["acc"]) ** 2)
         Q[P:P + 3, P:P + 3] = qa * dt**3 / 3
@@ -73,12 +79,19 @@ class FilterpyOdometry:
         Q[V:V + 3, V:V + 3] = qa * dt
         Q[B:B + 3, B:B + 3] = n["bias_rw"] ** 2 * dt * e
         Q[D:D + 2, D:D + 2] = n["offset_rw"] ** 2 * dt * e[:2, :2]
-        Q[W:W + 2, W:W + 2] = n["wind_rw"] ** 2 * dt * e[:2, :2]
+        qw = n["wind_rw"] ** 2 * (tau / 2 * (1 - phi**2) if np.isfinite(tau) else dt)
+        Q[W:W + 2, W:W + 2] = qw * e[:2, :2]
         Q[SD, SD] = n["drag_scale_rw"] ** 2 * dt
         Q[SC, SC] = n["thrust_scale_rw"] ** 2 * dt
         Q[BARO, BARO] = n["baro_rw"] ** 2 * dt
         self.ekf.F, self.ekf.B, self.ekf.Q = F, Bm, Q
-        self.ekf.predict(u=rot @ f - np.array([0.0, 0.0, GRAVITY]))
+        self.ekf.predict(u=np.append(rot @ f - np.array([0.0, 0.0, GRAVITY]), 1.0))
+        # the velocity prior: v_i = 0 with variance s_i^2 / dt
+        for i, sv in enumerate(n.get("velocity_prior", [0.0, 0.0, 0.0])):
+            if sv > 0 and dt > 0:
+                h = np.zeros(N_STATES)
+                h[V + i] = 1.0
+                self._scalar(0.0, lambda x, i=i: x[V + i], lambda x, h=h: h, sv**2 / dt)
 
     # -- measurements ----------------------------------------------------------
     def _scalar(self, z: float, hx, jac, r: float) -> None:
@@ -209,6 +222,10 @@ def sim_est(sim_logs) -> OdometryEstimator:
 
 def test_equals_filterpy_on_a_simulated_flight(sim_est, sim_logs) -> None:
     # simulate("random", 30, seed=0): fixes for 10 s, then dead reckoning; baro, wind, scales, body velocity
+    model = sim_est._core_model()
+    # the twin covers the fitted Gauss-Markov wind and the velocity prior
+    assert np.isfinite(model["noise"]["wind_tau"]) and np.all(np.asarray(model["noise"]["velocity_prior"]) > 0)
+    assert np.any(np.asarray(model["wind_mean"]) != 0)
     _compare_with_filterpy(sim_est, sim_logs[0], n_fix=500, body=True)
 
 
@@ -472,7 +489,7 @@ int main(void) {{
     for (long i = 0; i < n; i++) {{
         if (!rd(r, 16)) return 3;
         /* r: t, acc[3], quat[4], rpm[4], baro, pos[3] */
-        if (i > 0) {name}_propagate(&s, r[0] - prev[0], prev + 1, prev + 4);
+        if (i > 0 && {name}_propagate(&s, r[0] - prev[0], prev + 1, prev + 4) < 0) return 7;
         if ({name}_fuse_imu(&s, r + 1, r + 4, r + 8) < 0) return 4;
         if (baro && (i == 0 || r[12] != last_baro)) {{
             if ({name}_fuse_baro(&s, r[12]) < 0) return 5;

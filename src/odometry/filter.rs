@@ -119,13 +119,17 @@ impl Filter {
     }
 
     /// The exact process Jacobian F of one interval (for tests and oracles).
-    pub fn transition(dt: f64, rot: &Matrix3<f64>) -> Matrix {
+    pub fn transition(&self, dt: f64, rot: &Matrix3<f64>) -> Matrix {
         let mut f = Matrix::identity();
         let e = Self::e_block(dt, rot);
         for i in 0..6 {
             for j in 0..N {
                 f[(i, j)] += e[(i, j)];
             }
+        }
+        let phi = self.model.wind_decay(dt);
+        for i in 0..2 {
+            f[(W + i, W + i)] = phi;
         }
         f
     }
@@ -149,7 +153,7 @@ impl Filter {
         }
         for i in 0..2 {
             q[(D + i, D + i)] += n.offset_rw * n.offset_rw * dt;
-            q[(W + i, W + i)] += n.wind_rw * n.wind_rw * dt;
+            q[(W + i, W + i)] += self.model.wind_process_var(dt);
         }
         q[(SD, SD)] += n.drag_scale_rw * n.drag_scale_rw * dt;
         q[(SC, SC)] += n.thrust_scale_rw * n.thrust_scale_rw * dt;
@@ -165,6 +169,11 @@ impl Filter {
             self.x[P + i] += v * dt + 0.5 * a[i] * dt * dt;
             self.x[V + i] = v + a[i] * dt;
         }
+        let phi = self.model.wind_decay(dt);
+        for i in 0..2 {
+            let mean = self.model.wind_mean[i];
+            self.x[W + i] = mean + phi * (self.x[W + i] - mean);
+        }
         // P' = F P F^T + Q with F = I + E, E nonzero only in the p and v rows
         let e = Self::e_block(dt, rot);
         let ep = e * self.p; // 6 x N
@@ -178,6 +187,15 @@ impl Filter {
         for i in 0..N {
             for j in 0..6 {
                 fp[(i, j)] += fpe[(i, j)];
+            }
+        }
+        if phi != 1.0 {
+            // F = diag(.., phi on the wind, ..) (I + E): scale the wind rows and columns
+            for i in W..W + 2 {
+                for j in 0..N {
+                    fp[(i, j)] *= phi;
+                    fp[(j, i)] *= phi;
+                }
             }
         }
         self.add_process_noise(&mut fp, dt);
@@ -205,6 +223,24 @@ impl Filter {
         let a = self.p - k * hp.transpose();
         let ah = a * h;
         self.p = a - ah * k.transpose() + (k * k.transpose()) * r;
+        Ok(())
+    }
+
+    /// Fuses the velocity prior after a propagation over `dt`: on each world
+    /// axis i with a prior, the pseudo-measurement v_i = 0 with variance
+    /// velocity_prior_i^2 / dt (nothing for `dt <= 0`).
+    pub fn update_velocity_prior(&mut self, dt: f64) -> Result<()> {
+        if !(dt > 0.0) {
+            return Ok(());
+        }
+        let prior = self.model.noise.velocity_prior;
+        for (i, &s) in prior.iter().enumerate() {
+            if s > 0.0 {
+                let mut h = Vector::zeros();
+                h[V + i] = 1.0;
+                self.update_scalar(-self.x[V + i], &h, s * s / dt)?;
+            }
+        }
         Ok(())
     }
 

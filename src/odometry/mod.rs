@@ -32,8 +32,10 @@
 //! v' = v + a dt
 //! ```
 //!
-//! and random walks for b, d, w, s_d, s_c, o. The model is linear in the
-//! state, so its Jacobian F is exact. White acceleration noise of density
+//! and random walks for b, d, s_d, s_c, o. The wind is a random walk, or
+//! (finite `wind_tau`) a first-order Gauss-Markov process reverting to the
+//! fitted mean wind w_m: w' = w_m + phi (w - w_m), phi = exp(-dt / tau). The
+//! model is linear in the state, so its Jacobian F is exact. White acceleration noise of density
 //! q_a (per world axis) gives Q_pp = q_a^2 dt^3/3, Q_pv = q_a^2 dt^2/2,
 //! Q_vv = q_a^2 dt.
 //!
@@ -49,6 +51,7 @@
 //! position:   z = p                                           (per axis)
 //! barometer:  z = p_z + o
 //! body vel.:  z = R^T v                                        (3, full covariance)
+//! velocity prior: 0 = v_i, variance s_i^2 / dt after each propagation over dt
 //! ```
 //!
 //! S = sum_i (omega_i / omega_max)^2; k_j, c, k_z, k_h and the model offsets

@@ -49,8 +49,14 @@ pub struct Noise {
     pub bias_rw: f64,
     /// World acceleration offset random walk, m/s^2/sqrt(s).
     pub offset_rw: f64,
-    /// Wind random walk, m/s/sqrt(s).
+    /// Wind random walk, m/s/sqrt(s): the density of the wind's driving
+    /// noise (with a finite `wind_tau`, the stationary std of the wind about
+    /// its mean is wind_rw sqrt(wind_tau / 2)).
     pub wind_rw: f64,
+    /// Correlation time of the wind about `Model::wind_mean`, s: the wind is
+    /// a first-order Gauss-Markov process reverting to the mean; infinite: a
+    /// random walk (no mean reversion).
+    pub wind_tau: f64,
     /// Drag scale random walk, 1/sqrt(s).
     pub drag_scale_rw: f64,
     /// Thrust scale random walk, 1/sqrt(s).
@@ -63,6 +69,11 @@ pub struct Noise {
     pub thrust: f64,
     /// Barometer noise per sample, m.
     pub baro: f64,
+    /// Velocity prior on world x, y, z, m/s sqrt(s): after each propagation
+    /// over dt, a pseudo-measurement v_i = 0 with variance
+    /// velocity_prior_i^2 / dt (the white noise with the low-frequency power
+    /// of the training flights' velocity); 0 = none on that axis.
+    pub velocity_prior: [f64; 3],
 }
 
 impl Default for Noise {
@@ -72,12 +83,14 @@ impl Default for Noise {
             bias_rw: 1e-3,
             offset_rw: 1e-3,
             wind_rw: 0.0,
+            wind_tau: f64::INFINITY,
             drag_scale_rw: 0.0,
             thrust_scale_rw: 0.0,
             baro_rw: 1e-3,
             drag: [0.5, 0.5],
             thrust: 0.5,
             baro: 0.5,
+            velocity_prior: [0.0; 3],
         }
     }
 }
@@ -103,6 +116,9 @@ pub struct Model {
     pub thrust_kh: f64,
     /// Model offsets o_x, o_y, o_z of the drag and thrust fits, m/s^2.
     pub offsets: [f64; 3],
+    /// Mean horizontal wind the wind state reverts to (with a finite
+    /// `Noise::wind_tau`), ENU m/s.
+    pub wind_mean: [f64; 2],
     /// Fuse the drag measurement at every IMU sample.
     pub use_drag: bool,
     /// Fuse the thrust measurement at every IMU sample.
@@ -124,6 +140,7 @@ impl Default for Model {
             thrust_kz: 0.0,
             thrust_kh: 0.0,
             offsets: [0.0; 3],
+            wind_mean: [0.0; 2],
             use_drag: true,
             use_thrust: true,
             use_baro: true,
@@ -176,6 +193,8 @@ impl Model {
             ("offsets[0]", self.offsets[0]),
             ("offsets[1]", self.offsets[1]),
             ("offsets[2]", self.offsets[2]),
+            ("wind_mean[0]", self.wind_mean[0]),
+            ("wind_mean[1]", self.wind_mean[1]),
         ] {
             finite(name, v)?;
         }
@@ -190,8 +209,17 @@ impl Model {
             ("noise.drag_scale_rw", n.drag_scale_rw),
             ("noise.thrust_scale_rw", n.thrust_scale_rw),
             ("noise.baro_rw", n.baro_rw),
+            ("noise.velocity_prior[0]", n.velocity_prior[0]),
+            ("noise.velocity_prior[1]", n.velocity_prior[1]),
+            ("noise.velocity_prior[2]", n.velocity_prior[2]),
         ] {
             non_negative(name, v)?;
+        }
+        if !(n.wind_tau > 0.0) {
+            return Err(Error::invalid(
+                "noise.wind_tau",
+                format!("must be > 0 (infinite: a random walk), got {}", n.wind_tau),
+            ));
         }
         for (name, v) in [
             ("noise.drag[0]", n.drag[0]),
@@ -202,6 +230,34 @@ impl Model {
             positive(name, v)?;
         }
         Ok(())
+    }
+
+    /// exp(-dt / wind_tau): the wind's mean reversion over dt (1 for a random walk).
+    pub fn wind_decay(&self, dt: f64) -> f64 {
+        if self.noise.wind_tau.is_finite() {
+            (-dt / self.noise.wind_tau).exp()
+        } else {
+            1.0
+        }
+    }
+
+    /// The wind's process noise variance per axis over dt: wind_rw^2 dt for a
+    /// random walk, wind_rw^2 (wind_tau / 2) (1 - exp(-2 dt / wind_tau)) for a
+    /// Gauss-Markov wind (the exact discretisation; the same to first order in dt).
+    pub fn wind_process_var(&self, dt: f64) -> f64 {
+        let q = self.noise.wind_rw * self.noise.wind_rw;
+        let tau = self.noise.wind_tau;
+        if tau.is_finite() {
+            let phi = self.wind_decay(dt);
+            q * 0.5 * tau * (1.0 - phi * phi)
+        } else {
+            q * dt
+        }
+    }
+
+    /// Whether any axis has a velocity prior.
+    pub fn has_velocity_prior(&self) -> bool {
+        self.noise.velocity_prior.iter().any(|&s| s > 0.0)
     }
 
     /// S = sum_i (rpm_i / omega_max)^2 and the rotor factor (1, or the mean

@@ -8,7 +8,11 @@
 //! t_{i+1} reached the measurements of sample i+1 are fused. Times between
 //! native samples (a slower output clock) end with a partial interval, so
 //! the state does not depend on the output clock except through the
-//! discretisation of the random walks' process noise (tested below 1e-8).
+//! discretisation of the random walks' process noise and of the velocity
+//! prior (tested below 1e-8).
+//!
+//! Each propagation over dt is followed by the velocity prior's update (when
+//! the model has one).
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
@@ -280,25 +284,29 @@ impl Odometry {
         }
         while self.cursor + 1 < n && self.streams.t[self.cursor + 1] <= t {
             let next = self.streams.t[self.cursor + 1];
-            self.step_to(next);
+            self.step_to(next)?;
             self.cursor += 1;
             self.fuse_sample(self.cursor)?;
         }
         if t > self.time {
-            self.step_to(t);
+            self.step_to(t)?;
         }
         self.filter.check_finite()
     }
 
-    fn step_to(&mut self, t: f64) {
+    fn step_to(&mut self, t: f64) -> Result<()> {
         let dt = t - self.time;
         if dt > 0.0 {
             let i = self.cursor;
             let rot = self.streams.rotation(i);
             let f = self.streams.acc(i);
             self.filter.propagate(dt, &f, &rot);
+            if self.filter.model().has_velocity_prior() {
+                self.filter.update_velocity_prior(dt)?;
+            }
         }
         self.time = t;
+        Ok(())
     }
 
     /// The attitude at the filter's time: the quaternions of the bracketing

@@ -104,12 +104,16 @@ fn propagation_is_f_x_plus_b_u_and_f_p_ft_plus_q() {
     let r = rot();
     let dt = 0.01;
     filt.propagate(dt, &f, &r);
-    let fm = Filter::transition(dt, &r);
+    let fm = filt.transition(dt, &r);
     let u = r * f - Vector3::new(0.0, 0.0, GRAVITY);
     let mut bu = Vector::zeros();
     for i in 0..3 {
         bu[P + i] = 0.5 * dt * dt * u[i];
         bu[V + i] = dt * u[i];
+    }
+    let phi = filt.model().wind_decay(dt);
+    for i in 0..2 {
+        bu[W + i] = (1.0 - phi) * filt.model().wind_mean[i];
     }
     assert_relative_eq!(filt.x, fm * x + bu, epsilon = 1e-13);
     let q = filt.process_noise(dt);
@@ -357,4 +361,76 @@ fn the_gate_rejects_outliers_and_passes_consistent_measurements() {
     assert!(!filt.update_body_velocity(&far, &c, &r, 5.0).unwrap());
     assert_eq!(filt.x, x, "a rejected measurement leaves the state alone");
     assert_eq!(filt.p, p);
+}
+
+#[test]
+fn gauss_markov_wind_reverts_to_its_mean() {
+    let mut m = model();
+    m.wind_mean = [1.0, -0.5];
+    m.noise.wind_tau = 2.0;
+    m.noise.wind_rw = 0.3;
+    let (x, p) = (state(), cov());
+    let mut filt = Filter::new(m.clone(), x, p).unwrap();
+    let f = Vector3::new(0.3, -0.2, 9.9);
+    let r = rot();
+    let dt = 0.02;
+    let fm = filt.transition(dt, &r);
+    filt.propagate(dt, &f, &r);
+    let phi = (-dt / 2.0_f64).exp();
+    assert_relative_eq!(fm[(W, W)], phi, epsilon = 1e-15);
+    assert_relative_eq!(filt.x[W], 1.0 + phi * (x[W] - 1.0), epsilon = 1e-13);
+    assert_relative_eq!(filt.x[W + 1], -0.5 + phi * (x[W + 1] + 0.5), epsilon = 1e-13);
+    let q = filt.process_noise(dt);
+    assert_relative_eq!(filt.p, fm * p * fm.transpose() + q, epsilon = 1e-13);
+    // stationary variance: wind_rw^2 tau / 2 (here 0.09)
+    let qw = q[(W, W)];
+    assert_relative_eq!(qw, 0.09 * (1.0 - phi * phi), epsilon = 1e-15);
+    // after many correlation times the estimate is the mean and its variance the stationary one
+    let mut far = Filter::new(m, x, p).unwrap();
+    for _ in 0..2000 {
+        far.propagate(dt, &f, &r);
+    }
+    assert_relative_eq!(far.x[W], 1.0, epsilon = 1e-6);
+    assert_relative_eq!(far.p[(W, W)], 0.09, epsilon = 1e-6);
+}
+
+#[test]
+fn velocity_prior_is_a_zero_velocity_measurement() {
+    let mut m = model();
+    m.noise.velocity_prior = [0.5, 0.0, 0.2];
+    let (x, p) = (state(), cov());
+    let mut filt = Filter::new(m.clone(), x, p).unwrap();
+    let dt = 0.01;
+    filt.update_velocity_prior(dt).unwrap();
+    let mut want = Filter::new(m, x, p).unwrap();
+    for (i, s) in [(0usize, 0.5), (2, 0.2)] {
+        let mut h = Vector::zeros();
+        h[V + i] = 1.0;
+        let y = -want.x[V + i];
+        want.update_scalar(y, &h, s * s / dt).unwrap();
+    }
+    assert_relative_eq!(filt.x, want.x, epsilon = 1e-14);
+    assert_relative_eq!(filt.p, want.p, epsilon = 1e-14);
+    // the prior pulls the velocity towards zero, on the axes that have one
+    assert!(filt.x[V].abs() < x[V].abs());
+    assert!(filt.x[V + 2].abs() < x[V + 2].abs());
+    let before = filt.x;
+    filt.update_velocity_prior(0.0).unwrap();
+    assert_eq!(filt.x, before);
+}
+
+#[test]
+fn bad_wind_tau_and_velocity_prior_are_named() {
+    let mut m = model();
+    m.noise.wind_tau = 0.0;
+    let err = Filter::new(m, state(), cov()).unwrap_err().to_string();
+    assert!(err.contains("wind_tau"), "{err}");
+    let mut m = model();
+    m.noise.velocity_prior = [0.1, f64::NAN, 0.1];
+    let err = Filter::new(m, state(), cov()).unwrap_err().to_string();
+    assert!(err.contains("velocity_prior[1]"), "{err}");
+    let mut m = model();
+    m.wind_mean = [f64::INFINITY, 0.0];
+    let err = Filter::new(m, state(), cov()).unwrap_err().to_string();
+    assert!(err.contains("wind_mean[0]"), "{err}");
 }

@@ -15,7 +15,7 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     Ok(())
 }
 
-const MODEL_KEYS: [&str; 12] = [
+const MODEL_KEYS: [&str; 13] = [
     "omega_max",
     "omega_ref",
     "drag_model",
@@ -24,22 +24,25 @@ const MODEL_KEYS: [&str; 12] = [
     "thrust_kz",
     "thrust_kh",
     "offsets",
+    "wind_mean",
     "use_drag",
     "use_thrust",
     "use_baro",
     "noise",
 ];
-const NOISE_KEYS: [&str; 10] = [
+const NOISE_KEYS: [&str; 12] = [
     "acc",
     "bias_rw",
     "offset_rw",
     "wind_rw",
+    "wind_tau",
     "drag_scale_rw",
     "thrust_scale_rw",
     "baro_rw",
     "drag",
     "thrust",
     "baro",
+    "velocity_prior",
 ];
 
 fn describe(obj: &Bound<'_, PyAny>) -> String {
@@ -101,6 +104,8 @@ fn noise_from(d: &Bound<'_, PyDict>) -> PyResult<Noise> {
             "bias_rw" => n.bias_rw = number(&name, &v)?,
             "offset_rw" => n.offset_rw = number(&name, &v)?,
             "wind_rw" => n.wind_rw = number(&name, &v)?,
+            "wind_tau" => n.wind_tau = number(&name, &v)?,
+            "velocity_prior" => n.velocity_prior = numbers::<3>(&name, &v)?,
             "drag_scale_rw" => n.drag_scale_rw = number(&name, &v)?,
             "thrust_scale_rw" => n.thrust_scale_rw = number(&name, &v)?,
             "baro_rw" => n.baro_rw = number(&name, &v)?,
@@ -142,6 +147,7 @@ fn model_from(d: &Bound<'_, PyDict>) -> PyResult<Model> {
             "thrust_kz" => m.thrust_kz = number(&key, &v)?,
             "thrust_kh" => m.thrust_kh = number(&key, &v)?,
             "offsets" => m.offsets = numbers::<3>(&key, &v)?,
+            "wind_mean" => m.wind_mean = numbers::<2>(&key, &v)?,
             "use_drag" => m.use_drag = flag(&key, &v)?,
             "use_thrust" => m.use_thrust = flag(&key, &v)?,
             "use_baro" => m.use_baro = flag(&key, &v)?,
@@ -176,6 +182,7 @@ fn model_to<'py>(py: Python<'py>, m: &Model) -> PyResult<Bound<'py, PyDict>> {
     d.set_item("thrust_kz", m.thrust_kz)?;
     d.set_item("thrust_kh", m.thrust_kh)?;
     d.set_item("offsets", m.offsets.to_vec())?;
+    d.set_item("wind_mean", m.wind_mean.to_vec())?;
     d.set_item("use_drag", m.use_drag)?;
     d.set_item("use_thrust", m.use_thrust)?;
     d.set_item("use_baro", m.use_baro)?;
@@ -185,12 +192,14 @@ fn model_to<'py>(py: Python<'py>, m: &Model) -> PyResult<Bound<'py, PyDict>> {
     nd.set_item("bias_rw", n.bias_rw)?;
     nd.set_item("offset_rw", n.offset_rw)?;
     nd.set_item("wind_rw", n.wind_rw)?;
+    nd.set_item("wind_tau", n.wind_tau)?;
     nd.set_item("drag_scale_rw", n.drag_scale_rw)?;
     nd.set_item("thrust_scale_rw", n.thrust_scale_rw)?;
     nd.set_item("baro_rw", n.baro_rw)?;
     nd.set_item("drag", n.drag.to_vec())?;
     nd.set_item("thrust", n.thrust)?;
     nd.set_item("baro", n.baro)?;
+    nd.set_item("velocity_prior", n.velocity_prior.to_vec())?;
     d.set_item("noise", nd)?;
     Ok(d)
 }

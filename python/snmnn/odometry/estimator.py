@@ -52,7 +52,7 @@ N_STATES = 16
 STATE_NAMES = ("px", "py", "pz", "vx", "vy", "vz", "bx", "by", "bz", "dx", "dy", "wx", "wy",
                "drag_scale", "thrust_scale", "baro_offset")
 
-_BOOL_OPTS = ("drag", "thrust", "baro", "tilt", "drag_scale", "thrust_scale")
+_BOOL_OPTS = ("drag", "thrust", "baro", "tilt", "drag_scale", "thrust_scale", "wind_fit", "velocity_prior")
 #: With ``wind="auto"`` the wind is estimated when a constant wind per training
 #: flight explains at least this fraction of the drag residual's variance.
 WIND_AUTO_GAIN = 0.25
@@ -229,11 +229,20 @@ class OdometryEstimator(BaseEstimator):
             flight explains at least :data:`WIND_AUTO_GAIN` of the drag
             residual's variance.
         drag_scale, thrust_scale: estimate a scale on the fitted drag / thrust coefficient.
+        wind_fit: with the wind state, take the wind's model from the training
+            flights: a Gauss-Markov process reverting to their mean wind, with
+            their wind's spread and correlation time, and its prior from the
+            same (:func:`snmnn.odometry.fit.fit_dynamics`); False: a random
+            walk from zero (``wind_std``, ``wind_rw``).
+        velocity_prior: fuse the velocity prior fitted on the training flights
+            (a zero-velocity pseudo-measurement with the low-frequency power of
+            their velocity: it holds a hovering vehicle's drift and is weak for
+            a fast one).
         fix_std: standard deviation of a position fix (GPS / mocap), m per axis.
         velocity_std: prior std of the initial velocity, m/s.
         bias_std, tilt_std: prior std of the accelerometer bias and world offset
             about their fitted values (plus their spread over training flights), m/s^2.
-        wind_std: prior std of the wind, m/s. scale_std: of the scales.
+        wind_std: prior std of the wind (without ``wind_fit``), m/s. scale_std: of the scales.
         bias_rw, tilt_rw: random walks, m/s^2/sqrt(s); wind_rw m/s/sqrt(s);
             scale_rw 1/sqrt(s); baro_rw m/sqrt(s).
         smooth_s, block_s: of the fit (:func:`snmnn.odometry.fit.fit_dynamics`).
@@ -257,7 +266,8 @@ class OdometryEstimator(BaseEstimator):
 
     def __init__(self, rate_hz: float = 50.0, drag_model: str = "linear", drag: bool = True,
                  thrust: bool = True, baro: bool = True, tilt: bool = True, wind: bool | str = "auto",
-                 drag_scale: bool = True, thrust_scale: bool = True, fix_std: float = 0.02,
+                 drag_scale: bool = True, thrust_scale: bool = True, wind_fit: bool = True,
+                 velocity_prior: bool = True, fix_std: float = 0.02,
                  velocity_std: float = 1.0, bias_std: float = 0.1, tilt_std: float = 0.05,
                  wind_std: float = 1.0, scale_std: float = 0.05, bias_rw: float = 1e-3,
                  tilt_rw: float = 1e-4, wind_rw: float = 0.05, scale_rw: float = 1e-3,
@@ -318,6 +328,8 @@ class OdometryEstimator(BaseEstimator):
     tilt: bool
     drag_scale: bool
     thrust_scale: bool
+    wind_fit: bool
+    velocity_prior: bool
     fix_std: float
     velocity_std: float
     learned_gate: float
@@ -390,14 +402,39 @@ class OdometryEstimator(BaseEstimator):
                 f"drag={self.drag}, thrust={self.thrust}, learned={self.use_learned}, fitted={self.fitted})")
 
     # -- the filter's model and priors ------------------------------------------
+    def _wind_fitted(self) -> tuple[list[float], float, float] | None:
+        """(mean (2,), stationary std, correlation time) of the fitted Gauss-Markov wind, or None."""
+        dyn = self.dynamics
+        if dyn is None or not (self.wind and self.wind_fit):
+            return None
+        ex = dyn.extra
+        if not all(k in ex for k in ("wind_mean", "wind_std", "wind_tau")):
+            return None
+        std, tau = float(ex["wind_std"]), float(ex["wind_tau"])
+        if not (np.isfinite(std) and std > 0 and np.isfinite(tau) and tau > 0):
+            return None
+        return [float(v) for v in ex["wind_mean"]], std, tau
+
     def _core_model(self) -> dict[str, Any]:
         assert self.dynamics is not None
         m = dict(self.dynamics.model)
         noise = dict(m["noise"])
+        gm = self._wind_fitted()
         noise.update(bias_rw=self.bias_rw, offset_rw=self.tilt_rw if self.tilt else 0.0,
                      wind_rw=self.wind_rw if self.wind else 0.0,
                      drag_scale_rw=self.scale_rw if self.drag_scale else 0.0,
                      thrust_scale_rw=self.scale_rw if self.thrust_scale else 0.0, baro_rw=self.baro_rw)
+        if gm is not None:
+            mean, std, tau = gm
+            noise.update(wind_rw=std * float(np.sqrt(2.0 / tau)), wind_tau=tau)
+            m["wind_mean"] = mean
+            raw = self.dynamics.extra.get("drag_left")
+            if raw is not None:
+                noise["drag"] = [float(v) for v in raw]
+        else:
+            m["wind_mean"] = [0.0, 0.0]
+        prior = self.dynamics.extra.get("velocity_prior") if self.velocity_prior else None
+        noise["velocity_prior"] = [float(v) for v in prior] if prior is not None else [0.0, 0.0, 0.0]
         m.update(noise=noise, use_drag=self.drag, use_thrust=self.thrust, use_baro=self.baro)
         return m
 
@@ -417,7 +454,11 @@ class OdometryEstimator(BaseEstimator):
         var[6:9] = self.bias_std**2 + dyn.bias_spread**2
         if self.tilt:
             var[9:11] = self.tilt_std**2 + dyn.offset_spread**2
-        if self.wind:
+        gm = self._wind_fitted()
+        if gm is not None:
+            x[11:13] = gm[0]
+            var[11:13] = gm[1] ** 2
+        elif self.wind:
             var[11:13] = self.wind_std**2
         if self.drag_scale:
             var[13] = self.scale_std**2

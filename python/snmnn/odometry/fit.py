@@ -12,6 +12,21 @@ S = sum_i (omega_i / omega_max)^2:
 2. drag, body x and y: f_j - b_j = -k_j r u_j + o_j;
 3. thrust, body z: f_z - b_z = c S + k_z r u_z + k_h (u_x^2 + u_y^2) + o_z.
 
+With ``wind``, the drag residual of each training flight, divided by the
+drag coefficient and rotated to the world, is that flight's horizontal wind
+series (smoothed over ``wind_smooth_s``); its mean over every training
+sample is the mean wind the filter's wind state reverts to, its spread the
+stationary std, and its low-frequency power (2 sigma^2 tau for a
+Gauss-Markov process) the correlation time tau. The drag noise is then the
+per-sample std of the residual left once that wind series is removed (its
+low-frequency part is the wind, which the wind state carries).
+
+The velocity prior: per world axis, the white-noise density with the
+low-frequency power of the training flights' velocity (``white_std`` of the
+velocity, its mean kept, times sqrt(dt)). A vehicle that hovers or flies
+back and forth has little velocity power at low frequency, so the prior
+holds its drift; for a vehicle that flies fast and far it is weak.
+
 Noise levels come from the residuals. The residuals are strongly
 correlated in time (model error, not sensor noise), so each is turned into
 the white noise with the same low-frequency power, which is what a filter
@@ -154,7 +169,9 @@ class DynamicsFit:
         residual_std: raw (per-sample) residual stds of drag x, drag y, thrust, m/s^2.
         n_samples: native samples used.
         extra: ``wind``: the (n_flights, 2) constant wind fitted per flight
-            (zeros without ``wind``), m/s.
+            (zeros without ``wind``), m/s; with ``wind``, ``wind_mean`` (2,)
+            m/s, ``wind_std`` (the stationary std, m/s) and ``wind_tau`` (s) of
+            the wind series; ``velocity_prior`` (3,) m/s sqrt(s).
     """
 
     model: dict[str, Any]
@@ -174,9 +191,24 @@ def _lstsq(a: np.ndarray, b: np.ndarray, what: str) -> np.ndarray:
     return np.asarray(coef)
 
 
+def _wind_series(flight: dict[str, Any], fb: np.ndarray, r: np.ndarray, k: tuple[float, float],
+                 o: tuple[float, float]) -> np.ndarray:
+    """(n, 2) world horizontal wind implied by the drag residual of one flight: per sample the
+    2 x 2 solve of k_j r (R^T [w; 0])_j = f_j - b_j + k_j r u_j - o_j (j = x, y)."""
+    rot, u = flight["rot"], flight["u"]
+    e = np.column_stack([(fb[:, j] + k[j] * r * u[:, j] - o[j]) / (k[j] * r) for j in (0, 1)])
+    a = np.transpose(rot[:, :2, :2], (0, 2, 1))  # rows j: R[0, j], R[1, j]
+    det = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] * a[:, 1, 0]
+    det = np.where(np.abs(det) < 0.25, np.nan, det)  # tilted past ~60 deg: no horizontal solve
+    wx = (a[:, 1, 1] * e[:, 0] - a[:, 0, 1] * e[:, 1]) / det
+    wy = (a[:, 0, 0] * e[:, 1] - a[:, 1, 0] * e[:, 0]) / det
+    return np.column_stack([wx, wy])
+
+
 def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt: bool = True,
                  wind: bool = False, thrust_kz: bool = True, thrust_kh: bool = True,
-                 smooth_s: float = 0.1, block_s: float = 4.0) -> DynamicsFit:
+                 smooth_s: float = 0.1, block_s: float = 4.0, wind_smooth_s: float = 0.5,
+                 wind_block_s: float = 16.0) -> DynamicsFit:
     """Fits the rotor-dynamics model and its noise on training flights (module docstring).
 
     Args:
@@ -189,6 +221,8 @@ def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt:
         thrust_kz, thrust_kh: fit the inflow and horizontal-speed thrust terms (else 0).
         smooth_s: width of the moving average on the training velocity, s.
         block_s: longest block of :func:`white_std`, s.
+        wind_smooth_s: width of the moving average on the wind series, s.
+        wind_block_s: longest block of the wind's low-frequency power, s.
 
     Returns:
         A :class:`DynamicsFit`.
@@ -282,6 +316,32 @@ def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt:
         kw = np.stack([coefs[j][2:].reshape(-1, 2) / coefs[j][0] for j in (0, 1)])
         winds = np.mean(kw, axis=0)
     raw = np.array([float(np.std(np.concatenate(resid[j]))) for j in (0, 1, 2)])
+    extra: dict[str, Any] = {}
+    if wind:
+        series, drag_left = [], {0: [], 1: []}  # type: ignore[var-annotated]
+        for f in flights:
+            _, r = rotor_terms(f["rpm"], omega_max, omega_ref, drag_model)
+            fb = f["acc"] - bias
+            k = (float(coefs[0][0]), float(coefs[1][0]))
+            o = (float(coefs[0][1]), float(coefs[1][1]))
+            w = _wind_series(f, fb, r, k, o)
+            w = np.where(np.isfinite(w), w, np.nanmean(w, axis=0))
+            w = _smooth(w, max(1, round(wind_smooth_s / f["dt"])))
+            series.append(w)
+            wb = np.einsum("nji,nj->ni", f["rot"][:, :2, :], w)  # R^T [w; 0]
+            for j in (0, 1):
+                drag_left[j].append(fb[:, j] - (-k[j] * r * (f["u"][:, j] - wb[:, j]) + o[j]))
+        allw = np.concatenate(series)
+        w_mean = np.mean(allw, axis=0)
+        var = float(np.mean((allw - w_mean) ** 2))
+        power = float(np.mean([white_std([w[:, a] - w_mean[a] for w in series], dts, wind_block_s,
+                                         demean=False) ** 2 * dt_all for a in (0, 1)]))
+        tau = power / (2.0 * var) if var > 0 else float("inf")
+        extra.update(wind_mean=[float(v) for v in w_mean], wind_std=float(np.sqrt(var)),
+                     wind_tau=float(tau), drag_left=[float(np.std(np.concatenate(drag_left[j]))) for j in (0, 1)])
+    vel_prior = [float(white_std([f["v"][:, a] for f in flights], dts, block_s, demean=False)
+                       * np.sqrt(f_dt)) for a, f_dt in zip(range(3), [dt_all] * 3)]
+    extra["velocity_prior"] = vel_prior
     c = coefs[2]
     kz = float(c[1]) if thrust_kz else 0.0
     kh = float(c[1 + int(thrust_kz)]) if thrust_kh else 0.0
@@ -309,4 +369,4 @@ def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt:
                        offset=np.asarray(offset, dtype=np.float64), bias_spread=bias_spread,
                        offset_spread=offset_spread, residual_std=raw,
                        n_samples=int(sum(f["t"].shape[0] for f in flights)),
-                       extra={"wind": winds.tolist()})
+                       extra={"wind": winds.tolist(), **extra})
