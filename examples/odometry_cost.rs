@@ -6,8 +6,8 @@
 //! ```
 //!
 //! Prints the best of REPEATS runs of `Odometry::advance` over SAMPLES IMU
-//! samples (default 100000 and 5), and the same with the barometer, and with
-//! only the propagation.
+//! samples (default 100000 and 5), and the same with the barometer, with a
+//! Gauss-Markov wind and the velocity prior, and with only the propagation.
 
 use std::error::Error;
 use std::hint::black_box;
@@ -107,9 +107,15 @@ fn main() -> Result<(), Box<dyn Error>> {
     let full = best_us_per_step(&model(true, true), &plain, repeats)?;
     let baro = best_us_per_step(&model(true, true), &with_baro, repeats)?;
     let prop = best_us_per_step(&model(false, false), &plain, repeats)?;
+    let mut fullm = model(true, true);
+    fullm.noise.wind_tau = 2.0;
+    fullm.wind_mean = [1.0, 0.5];
+    fullm.noise.velocity_prior = [0.8, 0.9, 0.6];
+    let all = best_us_per_step(&fullm, &with_baro, repeats)?;
     println!("odometry filter, {n} IMU samples, best of {repeats}:");
     println!("  propagation + drag x, y + thrust:         {full:.3} us per IMU step");
     println!("  propagation + drag x, y + thrust + baro:  {baro:.3} us per IMU step");
+    println!("  + Gauss-Markov wind + velocity prior:     {all:.3} us per IMU step");
     println!("  propagation only:                         {prop:.3} us per IMU step");
     Ok(())
 }

@@ -175,7 +175,7 @@ class FilterpyOdometry:
 
 
 def _every_state_estimator(**kw) -> OdometryEstimator:
-    return OdometryEstimator(wind=True, drag_scale=True, thrust_scale=True, tilt=True, **kw)
+    return OdometryEstimator(wind=True, wind_fit=True, drag_scale=True, thrust_scale=True, tilt=True, **kw)
 
 
 def _compare_with_filterpy(est: OdometryEstimator, log, n_fix: int, body: bool) -> None:
@@ -320,11 +320,16 @@ def test_predict_modes(sim_est, sim_logs) -> None:
 
 
 def test_in_compare_and_beats_imu_only(sim_logs) -> None:
+    # the ablation's IMU-only row: no rotor dynamics, no velocity prior
     est = OdometryEstimator(wind=True)
-    imu = OdometryEstimator(drag=False, thrust=False)
-    comp = compare(sim_logs[1:], sim_logs[:1], estimators={"odometry": est, "imu": imu}, windows=(10.0,),
-                   fusion=False)
-    assert comp.row("odometry", "free").windows[10.0].end_error < comp.row("imu", "free").windows[10.0].end_error
+    imu = OdometryEstimator(drag=False, thrust=False, velocity_prior=False)
+    imu_prior = OdometryEstimator(drag=False, thrust=False)
+    comp = compare(sim_logs[1:], sim_logs[:1], estimators={"odometry": est, "imu": imu, "imu+prior": imu_prior},
+                   windows=(10.0,), fusion=False)
+    end = {k: comp.row(k, "free").windows[10.0].end_error for k in ("odometry", "imu", "imu+prior")}
+    assert end["odometry"] < end["imu"]
+    # the velocity prior fitted on the training flights holds the IMU's drift
+    assert end["imu+prior"] < end["imu"]
 
 
 def test_save_load_and_pickle(sim_est, sim_logs, tmp_path: Path) -> None:

@@ -266,7 +266,7 @@ class OdometryEstimator(BaseEstimator):
 
     def __init__(self, rate_hz: float = 50.0, drag_model: str = "linear", drag: bool = True,
                  thrust: bool = True, baro: bool = True, tilt: bool = True, wind: bool | str = "auto",
-                 drag_scale: bool = True, thrust_scale: bool = True, wind_fit: bool = True,
+                 drag_scale: bool = True, thrust_scale: bool = True, wind_fit: bool = False,
                  velocity_prior: bool = True, fix_std: float = 0.02,
                  velocity_std: float = 1.0, bias_std: float = 0.1, tilt_std: float = 0.05,
                  wind_std: float = 1.0, scale_std: float = 0.05, bias_rw: float = 1e-3,
