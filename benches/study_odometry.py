@@ -7,7 +7,8 @@ prints (and writes) Markdown tables:
   (mocap) lost at t = 3 s of ``val`` until its end: RMSE, horizontal RMSE,
   end error and both as % of the distance flown, beside hold, physics dead
   reckoning and the recommended estimator; the ablation (IMU only, + drag,
-  + thrust and scales, + SN-MNN), the gamma sweep of the learned
+  + thrust and scales, + fitted Gauss-Markov wind, + velocity prior (the
+  default), + SN-MNN), the gamma sweep of the learned
   measurement, rotor speeds out of the training range, and the fix coming
   back after a 17 s outage;
 * Crazyflie (shared/data/crazyflie/brushed): 3:2 splits by flight as in
@@ -52,11 +53,18 @@ GAMMAS: tuple[float | None, ...] = (0.25, 1.0, 4.0, 16.0, None)
 # -- estimators -------------------------------------------------------------------
 def ablation() -> list[tuple[str, Callable[[int], Any], bool]]:
     """(name, make(seed), trains a network) of the filter's ablation."""
+    off = {"velocity_prior": False}
     return [
         ("odometry: IMU only", lambda s: OdometryEstimator(drag=False, thrust=False, drag_scale=False,
-                                                            thrust_scale=False, seed=s), False),
-        ("odometry: + drag", lambda s: OdometryEstimator(thrust=False, thrust_scale=False, seed=s), False),
-        ("odometry: + thrust, drag and thrust scales (default)", lambda s: OdometryEstimator(seed=s), False),
+                                                            thrust_scale=False, seed=s, **off), False),
+        ("odometry: + drag", lambda s: OdometryEstimator(thrust=False, thrust_scale=False, seed=s, **off), False),
+        ("odometry: + thrust, drag and thrust scales", lambda s: OdometryEstimator(seed=s, **off), False),
+        ("odometry: + fitted Gauss-Markov wind (when the wind state is on)",
+         lambda s: OdometryEstimator(wind_fit=True, seed=s, **off), False),
+        ("odometry: + velocity prior (default)", lambda s: OdometryEstimator(seed=s), False),
+        ("odometry: default + fitted Gauss-Markov wind", lambda s: OdometryEstimator(wind_fit=True, seed=s), False),
+        ("odometry: IMU only + velocity prior", lambda s: OdometryEstimator(drag=False, thrust=False, drag_scale=False,
+                                                                          thrust_scale=False, seed=s), False),
         ("odometry: rotor drag model", lambda s: OdometryEstimator(drag_model="rotor", seed=s), False),
         ("odometry: + SN-MNN (gamma=1)", lambda s: OdometryEstimator(learned=True, seed=s), True),
     ]

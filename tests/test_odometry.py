@@ -18,6 +18,7 @@ from snmnn.evaluate import compare
 from snmnn.features import rotation_matrices
 from snmnn.models import load_model
 from snmnn.odometry import N_STATES, OdometryEstimator
+from snmnn.odometry.estimator import GAMMA_CANDIDATES
 from snmnn.odometry.fit import GRAVITY, native_streams, rotor_terms, white_std
 from snmnn.odometry.learned import learned_inputs
 
@@ -361,6 +362,8 @@ def test_bad_input(sim_est, sim_logs) -> None:
         OdometryEstimator(drag_model="quadratic")
     with pytest.raises(TypeError, match="wind"):
         OdometryEstimator(wind=1)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="gamma"):
+        OdometryEstimator(learned=True, gamma="best")
     with pytest.raises(ValueError, match="fix_std"):
         OdometryEstimator(fix_std=0.0)
     with pytest.raises(AttributeError, match="no network"):
@@ -420,6 +423,21 @@ def learned_est(sim_logs) -> OdometryEstimator:
     loss = est.fit(sim_logs[1:], epochs=3, progress=False)
     assert loss.shape == (3,) and est.history == list(loss)
     return est
+
+
+def test_gamma_auto_is_chosen_on_held_back_training_data(sim_logs, tmp_path: Path) -> None:
+    est = OdometryEstimator(learned=True, hidden=[8], seed=0)
+    assert est.gamma == "auto"
+    est.fit(sim_logs[1:], epochs=2, progress=False)
+    # one score per candidate (mean outage RMSE on the held-back flight), the best one chosen
+    assert set(est.gamma_scores) == {f"{g:g}" for g in GAMMA_CANDIDATES}
+    best = min(GAMMA_CANDIDATES, key=lambda g: est.gamma_scores[f"{g:g}"])
+    assert est.gamma == best and est.learned is not None and est.learned.gamma == best
+    assert est.lipschitz_bound() <= best * (1 + 1e-3)
+    assert all(np.isfinite(v) and v > 0 for v in est.gamma_scores.values())
+    est.save(tmp_path / "auto.snmnn")
+    back = load_model(tmp_path / "auto.snmnn")
+    assert back.gamma == best and back.gamma_scores == est.gamma_scores and back.config["gamma"] == "auto"
 
 
 def test_out_of_range_rotor_speeds_move_the_measurement_at_most_gamma_times(learned_est, sim_logs) -> None:

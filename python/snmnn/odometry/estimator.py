@@ -43,8 +43,8 @@ from snmnn.odometry.learned import INPUT_GROUPS, LearnedVelocity
 if TYPE_CHECKING:
     from snmnn.logs import FlightLog
 
-__all__ = ["N_STATES", "STATE_NAMES", "WIND_AUTO_GAIN", "OdometryEstimator", "OdometryStepper",
-           "OdometryStream"]
+__all__ = ["GAMMA_CANDIDATES", "N_STATES", "STATE_NAMES", "WIND_AUTO_GAIN", "OdometryEstimator",
+           "OdometryStepper", "OdometryStream"]
 
 #: Number of filter states.
 N_STATES = 16
@@ -56,6 +56,8 @@ _BOOL_OPTS = ("drag", "thrust", "baro", "tilt", "drag_scale", "thrust_scale", "w
 #: With ``wind="auto"`` the wind is estimated when a constant wind per training
 #: flight explains at least this fraction of the drag residual's variance.
 WIND_AUTO_GAIN = 0.25
+#: The gammas ``gamma="auto"`` chooses from (on held-back training data).
+GAMMA_CANDIDATES: tuple[float, ...] = (0.25, 1.0, 4.0)
 _POS_OPTS = ("rate_hz", "fix_std", "velocity_std", "learned_gate")
 _NONNEG_OPTS = ("bias_std", "tilt_std", "wind_std", "scale_std", "bias_rw", "tilt_rw", "wind_rw",
                 "scale_rw", "baro_rw", "smooth_s", "block_s")
@@ -247,7 +249,9 @@ class OdometryEstimator(BaseEstimator):
             scale_rw 1/sqrt(s); baro_rw m/sqrt(s).
         smooth_s, block_s: of the fit (:func:`snmnn.odometry.fit.fit_dynamics`).
         learned: add the learned body-velocity measurement (:mod:`snmnn.odometry.learned`).
-        gamma: its Lipschitz bound in standardised units (None: the plain MNN).
+        gamma: its Lipschitz bound in standardised units (None: the plain MNN);
+            ``"auto"``: the one of :data:`GAMMA_CANDIDATES` whose filter dead
+            reckons best on held-back training data (:meth:`fit`).
         hidden: its hidden layer widths. learned_inputs: its input groups.
         lr, lr_memory: its SGD learning rates. holdout: the fraction of the
             training data held back to calibrate its covariance.
@@ -272,7 +276,7 @@ class OdometryEstimator(BaseEstimator):
                  wind_std: float = 1.0, scale_std: float = 0.05, bias_rw: float = 1e-3,
                  tilt_rw: float = 1e-4, wind_rw: float = 0.05, scale_rw: float = 1e-3,
                  baro_rw: float = 1e-2, smooth_s: float = 0.1, block_s: float = 4.0,
-                 learned: bool = False, gamma: float | None = 1.0, hidden: Sequence[int] = (32,),
+                 learned: bool = False, gamma: float | str | None = "auto", hidden: Sequence[int] = (32,),
                  learned_inputs: Sequence[str] = tuple(INPUT_GROUPS), lr: float = 1e-3,
                  lr_memory: float = 1e-4, holdout: float = 0.25, learned_gate: float = 5.0,
                  learned_output_memory: bool = False, seed: int = 0) -> None:
@@ -302,7 +306,12 @@ class OdometryEstimator(BaseEstimator):
         if not isinstance(learned, (bool, np.bool_)):
             raise TypeError(f"learned: expected a bool, got {type(learned).__name__}")
         self.use_learned = bool(learned)
-        self._learned_opts: dict[str, Any] = {"gamma": None if gamma is None else float(gamma),
+        if isinstance(gamma, str) and gamma != "auto":
+            raise ValueError(f"gamma: expected a number, None or 'auto', got {gamma!r}")
+        self.gamma_option: float | str | None = gamma if gamma == "auto" or gamma is None else float(gamma)
+        self.gamma_scores: dict[str, float] = {}
+        self._learned_opts: dict[str, Any] = {"gamma": None if gamma is None else
+                                              (1.0 if gamma == "auto" else float(gamma)),
                                               "hidden": [int(h) for h in hidden],
                                               "groups": list(learned_inputs), "lr": float(lr),
                                               "lr_memory": float(lr_memory), "holdout": float(holdout),
@@ -353,7 +362,7 @@ class OdometryEstimator(BaseEstimator):
         for name in _BOOL_OPTS + _POS_OPTS + _NONNEG_OPTS:
             out[name] = getattr(self, name)
         lo = self._learned_opts
-        out.update(learned=self.use_learned, gamma=lo["gamma"], hidden=list(lo["hidden"]),
+        out.update(learned=self.use_learned, gamma=self.gamma_option, hidden=list(lo["hidden"]),
                    learned_inputs=list(lo["groups"]), lr=lo["lr"], lr_memory=lo["lr_memory"],
                    holdout=lo["holdout"], learned_output_memory=lo["output_memory"])
         return out
@@ -380,8 +389,13 @@ class OdometryEstimator(BaseEstimator):
 
     @property
     def gamma(self) -> float | None:
-        """The learned measurement's gamma (None: no network, or the plain MNN)."""
-        return self._learned_opts["gamma"] if self.use_learned else None
+        """The learned measurement's gamma (None: no network, or the plain MNN; with
+        ``gamma="auto"``, the chosen one once fitted, else "auto")."""
+        if not self.use_learned:
+            return None
+        if self.learned is not None:
+            return self.learned.gamma
+        return self.gamma_option  # type: ignore[return-value]
 
     def lipschitz_bound(self) -> float:
         """The learned measurement's Lipschitz bound in standardised units (exact singular values).
@@ -504,12 +518,52 @@ class OdometryEstimator(BaseEstimator):
         loss = np.zeros(0)
         learned = None
         if self.use_learned:
+            if self.gamma_option == "auto":
+                self._learned_opts["gamma"] = self._choose_gamma(train, epochs)
             learned = LearnedVelocity(**self._learned_opts)
             loss = learned.fit(train, self.rate_hz, dyn.model["omega_max"], epochs, progress=progress,
                                callback=callback)
         self.dynamics, self.learned = dyn, learned
         self._history = [float(v) for v in loss]
         return loss
+
+    def _choose_gamma(self, train: list[FlightLog], epochs: int) -> float:
+        """The gamma of :data:`GAMMA_CANDIDATES` with the lowest mean RMSE over outage windows of
+        held-back training data (the learned measurement's holdout: the last flights, or the
+        last part of a single flight), the filter and its network fitted on the rest."""
+        from snmnn.evaluate import tile_windows
+
+        hold = self._learned_opts["holdout"]
+        if len(train) > 1:
+            n_hold = max(1, round(hold * len(train)))
+            fit_part, held = train[:-n_hold], train[-n_hold:]
+        else:
+            log = train[0]
+            t0, t1 = float(log.t[0]), float(log.t[-1])
+            cut = t0 + (1 - hold) * (t1 - t0)
+            fit_part, held = [log.slice(t0, cut)], [log.slice(cut, t1)]
+        scores: dict[str, float] = {}
+        for g in GAMMA_CANDIDATES:
+            cfg = dict(self.config)
+            cfg.update(gamma=g, learned=True)
+            est = OdometryEstimator(**cfg)
+            est.fit(fit_part, epochs=epochs, progress=False)
+            errs = []
+            for log in held:
+                st = est.stepper(log)
+                span = float(st.t[-1] - st.t[0])
+                window = next((w for w in (10.0, 5.0, 2.0) if span >= 3.0 + w), None)
+                if window is None:
+                    continue
+                for j0, j1 in tile_windows(st.t, window):
+                    e = st.free(j0, j1) - st.truth[j0 + 1 : j1 + 1]
+                    errs.append(float(np.sqrt(np.mean(np.sum(e * e, axis=1)))))
+            if not errs:
+                raise ValueError("gamma='auto': the held-back training data is too short for a 2 s outage "
+                                 "window after a 3 s warm-up; give gamma a value")
+            scores[f"{g:g}"] = float(np.mean(errs))
+        self.gamma_scores = scores
+        return float(min(GAMMA_CANDIDATES, key=lambda g: scores[f"{g:g}"]))
 
     # -- inference -------------------------------------------------------------------
     def stepper(self, log: FlightLog) -> OdometryStepper:
@@ -573,7 +627,8 @@ class OdometryEstimator(BaseEstimator):
 
     # -- persistence -------------------------------------------------------------------
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        meta: dict[str, Any] = {"config": self.config, "fitted": self.fitted, "history": self.history}
+        meta: dict[str, Any] = {"config": self.config, "fitted": self.fitted, "history": self.history,
+                                "gamma_scores": dict(self.gamma_scores)}
         arrays: dict[str, np.ndarray] = {}
         if self.dynamics is not None:
             d = self.dynamics
@@ -609,6 +664,8 @@ class OdometryEstimator(BaseEstimator):
                 if est.use_learned:
                     la = {k[8:]: v for k, v in arrays.items() if k.startswith("learned.")}
                     est.learned = LearnedVelocity.from_state(dict(meta["learned"]), la, source)
+                    est._learned_opts["gamma"] = est.learned.gamma
+                    est.gamma_scores = {str(k): float(v) for k, v in meta.get("gamma_scores", {}).items()}
                     if est.learned.cov is None:
                         raise ValueError("the learned measurement has no covariance")
         except (KeyError, TypeError, ValueError) as exc:
