@@ -66,7 +66,7 @@ def ablation() -> list[tuple[str, Callable[[int], Any], bool]]:
         ("odometry: IMU only + velocity prior", lambda s: OdometryEstimator(drag=False, thrust=False, drag_scale=False,
                                                                           thrust_scale=False, seed=s), False),
         ("odometry: rotor drag model", lambda s: OdometryEstimator(drag_model="rotor", seed=s), False),
-        ("odometry: + SN-MNN (gamma=1)", lambda s: OdometryEstimator(learned=True, seed=s), True),
+        ("odometry: + SN-MNN (gamma auto, the default)", lambda s: OdometryEstimator(learned=True, seed=s), True),
     ]
 
 
@@ -143,13 +143,17 @@ def blackbird(epochs: int, seeds: int) -> str:
             est = make(s)
             est.fit([train], epochs=epochs, progress=False)
             runs.append(_outage_metrics(est.stepper(val).free(j0), y[j0 + 1:]))
+            if getattr(est, "gamma_option", None) == "auto" and est.use_learned:
+                runs[-1]["gamma"] = float(est.gamma)
         results[name] = runs
-        m = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
+        m = {k: float(np.mean([r[k] for r in runs])) for k in runs[0] if k != "gamma"}
         label = name if len(runs) == 1 else f"{name} [mean of {len(runs)} seeds]"
         lines.append(_row(label, m))
         if len(runs) > 1:
             per_seed = ", ".join(f"{r['rmse']:.3f}" for r in runs)
             lines[-1] += f" (RMSE per seed: {per_seed})"
+            if "gamma" in runs[0]:
+                lines[-1] += " (gamma chosen per seed: " + ", ".join(f"{r['gamma']:g}" for r in runs) + ")"
     lines.append("\nReference (Cioffi et al., RA-L 2023, on the held-out third flight, not available here): "
                  "0.49 m RMSE over 30 s / 82 m (0.6 %).\n")
     lines.append(_blackbird_windows(train, val, epochs))
@@ -164,7 +168,8 @@ def _blackbird_windows(train: FlightLog, val: FlightLog, epochs: int) -> str:
 
     ests: dict[str, Any] = {"recommended (physics + adaptation)": recommended(),
                             "odometry (default)": OdometryEstimator(),
-                            "odometry + SN-MNN (gamma=1)": OdometryEstimator(learned=True),
+                            "odometry + SN-MNN (gamma auto)": OdometryEstimator(learned=True),
+                            "odometry + SN-MNN (gamma=1)": OdometryEstimator(learned=True, gamma=1.0),
                             "odometry + SN-MNN (gamma=4)": OdometryEstimator(learned=True, gamma=4.0)}
     for e in ests.values():
         e.fit([train], epochs=epochs if getattr(e, "use_learned", False) else 0, progress=False)
@@ -229,7 +234,7 @@ def _gps_return(train: FlightLog, val: FlightLog, epochs: int) -> str:
            ("| estimator | error at 20 s (m) | stated std at 20 s (m) | error 0.1 s after (m) | 0.5 s after (m) | "
            "1 s after (m) | 5 s after (m) |"), "|---|---|---|---|---|---|---|"]
     for name, est in (("odometry (default)", OdometryEstimator()),
-                      ("odometry + SN-MNN (gamma=1)", OdometryEstimator(learned=True))):
+                      ("odometry + SN-MNN (gamma auto)", OdometryEstimator(learned=True))):
         est.fit([train], epochs=epochs, progress=False)
         st = est.stepper(val)
         t = st.t
