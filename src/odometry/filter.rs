@@ -230,7 +230,7 @@ impl Filter {
     /// axis i with a prior, the pseudo-measurement v_i = 0 with variance
     /// velocity_prior_i^2 / dt (nothing for `dt <= 0`).
     pub fn update_velocity_prior(&mut self, dt: f64) -> Result<()> {
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return Ok(());
         }
         let prior = self.model.noise.velocity_prior;

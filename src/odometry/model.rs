@@ -215,7 +215,7 @@ impl Model {
         ] {
             non_negative(name, v)?;
         }
-        if !(n.wind_tau > 0.0) {
+        if n.wind_tau.is_nan() || n.wind_tau <= 0.0 {
             return Err(Error::invalid(
                 "noise.wind_tau",
                 format!("must be > 0 (infinite: a random walk), got {}", n.wind_tau),

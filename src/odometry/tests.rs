@@ -379,7 +379,11 @@ fn gauss_markov_wind_reverts_to_its_mean() {
     let phi = (-dt / 2.0_f64).exp();
     assert_relative_eq!(fm[(W, W)], phi, epsilon = 1e-15);
     assert_relative_eq!(filt.x[W], 1.0 + phi * (x[W] - 1.0), epsilon = 1e-13);
-    assert_relative_eq!(filt.x[W + 1], -0.5 + phi * (x[W + 1] + 0.5), epsilon = 1e-13);
+    assert_relative_eq!(
+        filt.x[W + 1],
+        -0.5 + phi * (x[W + 1] + 0.5),
+        epsilon = 1e-13
+    );
     let q = filt.process_noise(dt);
     assert_relative_eq!(filt.p, fm * p * fm.transpose() + q, epsilon = 1e-13);
     // stationary variance: wind_rw^2 tau / 2 (here 0.09)
