@@ -309,7 +309,9 @@ def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt:
              for j in (0, 1, 2)}
     resid = {j: [a @ coefs[j] - b for a, b in zip(rows[j], rhs[j])] for j in (0, 1, 2)}
     n_thrust = 1 + int(thrust_kz) + int(thrust_kh) + 1  # c, k_z, k_h, o_z
-    white = [white_std(resid[j], dts, block_s) for j in (0, 1, 2)]
+    # each flight's mean residual stays in (demean=False): a new flight's model offset is not known
+    # in advance and the few seconds of fixes before an outage do not pin it down
+    white = [white_std(resid[j], dts, block_s, demean=False) for j in (0, 1, 2)]
     winds = np.zeros((len(flights), 2))
     if wind:
         # each drag axis j carries k_j w per flight: the wind is their mean over axes
