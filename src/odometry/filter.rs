@@ -236,11 +236,35 @@ impl Filter {
         let prior = self.model.noise.velocity_prior;
         for (i, &s) in prior.iter().enumerate() {
             if s > 0.0 {
-                let mut h = Vector::zeros();
-                h[V + i] = 1.0;
-                self.update_scalar(-self.x[V + i], &h, s * s / dt)?;
+                self.update_state(V + i, -self.x[V + i], s * s / dt)?;
             }
         }
+        Ok(())
+    }
+
+    /// [`Filter::update_scalar`] for h = e_i (a measurement of state i alone),
+    /// without the products with h.
+    ///
+    /// # Errors
+    /// As [`Filter::update_scalar`].
+    pub fn update_state(&mut self, i: usize, y: f64, r: f64) -> Result<()> {
+        let i = i.min(N - 1);
+        let s = self.p[(i, i)] + r;
+        if !(s.is_finite() && s > 0.0 && y.is_finite()) {
+            return Err(Error::Numerical(format!(
+                "odometry update: innovation {y} with variance {s} (must be positive and finite)"
+            )));
+        }
+        let k: Vector = self.p.column(i) / s;
+        self.x += k * y;
+        // (I - k e_i^T) P (I - k e_i^T)^T + r k k^T
+        let hp: Vector = self.p.row(i).transpose();
+        let mut a = self.p;
+        a.ger(-1.0, &k, &hp, 1.0);
+        let ah: Vector = a.column(i).into_owned();
+        a.ger(-1.0, &ah, &k, 1.0);
+        a.ger(r, &k, &k, 1.0);
+        self.p = a;
         Ok(())
     }
 
@@ -332,9 +356,7 @@ impl Filter {
             ));
         }
         for i in 0..3 {
-            let mut h = Vector::zeros();
-            h[P + i] = 1.0;
-            self.update_scalar(z[i] - self.x[P + i], &h, std * std)?;
+            self.update_state(P + i, z[i] - self.x[P + i], std * std)?;
         }
         Ok(())
     }

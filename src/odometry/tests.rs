@@ -438,3 +438,20 @@ fn bad_wind_tau_and_velocity_prior_are_named() {
     let err = Filter::new(m, state(), cov()).unwrap_err().to_string();
     assert!(err.contains("wind_mean[0]"), "{err}");
 }
+
+#[test]
+fn unit_update_equals_the_general_scalar_update() {
+    let (x, p) = (state(), cov());
+    for i in [0, V + 1, N - 1] {
+        let mut a = Filter::new(model(), x, p).unwrap();
+        let mut b = Filter::new(model(), x, p).unwrap();
+        let mut h = Vector::zeros();
+        h[i] = 1.0;
+        a.update_scalar(0.37, &h, 0.05).unwrap();
+        b.update_state(i, 0.37, 0.05).unwrap();
+        assert_relative_eq!(a.x, b.x, epsilon = 1e-14);
+        assert_relative_eq!(a.p, b.p, epsilon = 1e-14);
+    }
+    let mut f = Filter::new(model(), x, p).unwrap();
+    assert!(f.update_state(2, f64::NAN, 0.1).is_err());
+}
