@@ -1,7 +1,7 @@
 """The odometry filter study (SPEC §11): real fast flights, real hovering flights, simulated flights.
 
-``python benches/study_odometry.py [--seeds 3] [--epochs 30] [--only blackbird,crazyflie,sim] [--out FILE]``
-prints (and writes) Markdown tables:
+``python benches/study_odometry.py [--seeds 3] [--epochs 30] [--only blackbird,crazyflie,sim,cost]
+[--reference DIR] [--out FILE]`` prints (and writes) Markdown tables:
 
 * Blackbird clover 5 m/s (shared/data/blackbird): trained on ``train``, GPS
   (mocap) lost at t = 3 s of ``val`` until its end: RMSE, horizontal RMSE,
@@ -14,7 +14,10 @@ prints (and writes) Markdown tables:
 * Crazyflie (shared/data/crazyflie/brushed): 3:2 splits by flight as in
   :mod:`snmnn.study`, 2 s and 10 s windows through :func:`snmnn.evaluate.compare`;
 * simulated demo flights (:func:`snmnn.demo.demo_flights`): 3:2 splits, 2 s,
-  10 s and 60 s windows.
+  10 s and 60 s windows;
+* ``--only cost``: the default filter's cost per IMU step against a reference
+  build (``--reference``, a ``python/`` directory; default ``$SNMNN_REFERENCE``),
+  alternating subprocesses, min and median of 7.
 
 The Blackbird HDF5 files are read with h5py here (frames per the data's
 README: q_FLU = q * (0, 1, 0, 0), y and z of accelerometer, gyro and thrust
@@ -320,17 +323,74 @@ def simulated(epochs: int, seeds: int) -> str:
                          "seeds")
 
 
+_COST_SNIPPET = r"""
+import json, sys, time, warnings
+import numpy as np
+from snmnn import _core, study
+from snmnn.odometry import OdometryEstimator
+from snmnn.odometry.fit import native_streams
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    logs = study.load_crazyflie()
+est = OdometryEstimator()
+est.fit(logs[1:], epochs=0, progress=False)
+log = max(logs, key=lambda lg: len(lg.t))
+s = native_streams(log)
+st = est.stepper(log)
+best = float("inf")
+for _ in range(int(sys.argv[1])):
+    core = _core.Odometry(est._core_model(), s["t"], s["acc"], s["quat"], s["rpm"], None, st._x0, st._p0)
+    t0 = time.perf_counter()
+    core.advance(float(s["t"][-1]))
+    best = min(best, (time.perf_counter() - t0) / (len(s["t"]) - 1) * 1e6)
+print(json.dumps({"us": best, "n": len(s["t"])}))
+"""
+
+
+def cost(reference: str | None, repeats: int = 7, inner: int = 5) -> str:
+    """Per-IMU-step cost of the default filter (fitted on 18 Crazyflie flights, run over the longest,
+    500 Hz, no barometer), this build against a reference build's ``python/`` directory, in
+    alternating subprocesses; min and median over ``repeats`` (each the best of ``inner`` runs)."""
+    import json
+    import subprocess
+
+    if not reference:
+        return "### Cost\n\nno reference build given (--reference DIR or $SNMNN_REFERENCE)\n"
+    here = os.path.join(HERE, "..", "python")
+    runs: dict[str, list[float]] = {"new": [], "reference": []}
+    n = 0
+    for _ in range(repeats):
+        for name, path in (("reference", reference), ("new", here)):
+            env = dict(os.environ, PYTHONPATH=os.path.abspath(path), SNMNN_DATA=DATA)
+            out = subprocess.run([sys.executable, "-c", _COST_SNIPPET, str(inner)], env=env, cwd="/",
+                                 capture_output=True, text=True, check=True)
+            res = json.loads(out.stdout.strip().splitlines()[-1])
+            runs[name].append(float(res["us"]))
+            n = int(res["n"])
+    new, ref = np.array(runs["new"]), np.array(runs["reference"])
+    return ("### Cost per IMU step (default filter, real 500 Hz Crazyflie flight, " + f"{n} samples)\n\n"
+            "| figure | new (us) | reference (us) | new / reference |\n|---|---|---|---|\n"
+            f"| min of {repeats} | {new.min():.3f} | {ref.min():.3f} | {new.min() / ref.min():.2f} |\n"
+            f"| median of {repeats} | {np.median(new):.3f} | {np.median(ref):.3f} | "
+            f"{np.median(new) / np.median(ref):.2f} |\n")
+
+
 def main(argv: list[str] | None = None) -> str:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--epochs", type=int, default=30, help="epochs of the learned measurement")
     ap.add_argument("--only", default="blackbird,crazyflie,sim")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--reference", default=os.environ.get("SNMNN_REFERENCE"),
+                    help="python/ directory of a reference build, for --only cost")
     args = ap.parse_args(argv)
     parts = []
     for part in args.only.split(","):
         t0 = time.perf_counter()
-        text = {"blackbird": blackbird, "crazyflie": crazyflie, "sim": simulated}[part](args.epochs, args.seeds)
+        if part == "cost":
+            text = cost(args.reference)
+        else:
+            text = {"blackbird": blackbird, "crazyflie": crazyflie, "sim": simulated}[part](args.epochs, args.seeds)
         parts.append(text + f"\n({time.perf_counter() - t0:.0f} s)\n")
         sys.stdout.write(parts[-1] + "\n")
         sys.stdout.flush()
