@@ -3,7 +3,8 @@
 The filter (Rust core, ``snmnn._core.Odometry``; the model is documented in
 ``src/odometry/mod.rs`` and in :mod:`snmnn.odometry`) propagates every native
 IMU sample of a log and fuses at each the rotor-drag and thrust models (and
-the barometer when the log has one). The estimator contract works on the log
+the barometer when the log has one), and after each propagation the velocity
+prior fitted on the training flights. The estimator contract works on the log
 resampled to ``rate_hz`` (:func:`snmnn.estimator.prepare_log`, so a stepper's
 ``t`` and ``truth`` are the baselines' in :func:`snmnn.evaluate.compare`):
 
