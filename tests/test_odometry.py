@@ -18,6 +18,7 @@ from snmnn.evaluate import compare
 from snmnn.features import rotation_matrices
 from snmnn.models import load_model
 from snmnn.odometry import N_STATES, OdometryEstimator
+from snmnn.odometry.estimator import GAMMA_CANDIDATES
 from snmnn.odometry.fit import GRAVITY, native_streams, rotor_terms, white_std
 from snmnn.odometry.learned import learned_inputs
 
@@ -29,7 +30,8 @@ class FilterpyOdometry:
     """The odometry filter's model on filterpy's ExtendedKalmanFilter (the test oracle).
 
     Same state, propagation (x = F x + B u, P = F P F^T + Q with filterpy's
-    ``predict``) and measurements (filterpy's Joseph-form ``update``, one
+    ``predict``; the Gauss-Markov wind's reversion to its mean is a column
+    of B; then the velocity prior's scalar updates) and measurements (filterpy's Joseph-form ``update``, one
     call per scalar measurement in the filter's order: drag x, drag y,
     thrust, barometer at every native sample; fixes per axis; the body
     velocity as one 3-D update with its full covariance).
@@ -63,9 +65,14 @@ class FilterpyOdometry:
         F[V:V + 3, B:B + 3] = -dt * rot
         F[P:P + 2, D:D + 2] = -0.5 * dt * dt * e[:2, :2]
         F[V:V + 2, D:D + 2] = -dt * e[:2, :2]
-        Bm = np.zeros((N_STATES, 3))
-        Bm[P:P + 3] = 0.5 * dt * dt * e
-        Bm[V:V + 3] = dt * e
+        tau = n.get("wind_tau", np.inf)
+        phi = np.exp(-dt / tau) if np.isfinite(tau) else 1.0
+        F[W:W + 2, W:W + 2] = phi * e[:2, :2]
+        # u = (R f - g e_z, 1): the last column is the wind's reversion to its mean
+        Bm = np.zeros((N_STATES, 4))
+        Bm[P:P + 3, :3] = 0.5 * dt * dt * e
+        Bm[V:V + 3, :3] = dt * e
+        Bm[W:W + 2, 3] = (1.0 - phi) * np.asarray(self.m.get("wind_mean", [0.0, 0.0]))
         Q = np.zeros((N_STATES, N_STATES))
         qa = np.diag(np.asarray(n["acc"]) ** 2)
         Q[P:P + 3, P:P + 3] = qa * dt**3 / 3
@@ -73,12 +80,19 @@ class FilterpyOdometry:
         Q[V:V + 3, V:V + 3] = qa * dt
         Q[B:B + 3, B:B + 3] = n["bias_rw"] ** 2 * dt * e
         Q[D:D + 2, D:D + 2] = n["offset_rw"] ** 2 * dt * e[:2, :2]
-        Q[W:W + 2, W:W + 2] = n["wind_rw"] ** 2 * dt * e[:2, :2]
+        qw = n["wind_rw"] ** 2 * (tau / 2 * (1 - phi**2) if np.isfinite(tau) else dt)
+        Q[W:W + 2, W:W + 2] = qw * e[:2, :2]
         Q[SD, SD] = n["drag_scale_rw"] ** 2 * dt
         Q[SC, SC] = n["thrust_scale_rw"] ** 2 * dt
         Q[BARO, BARO] = n["baro_rw"] ** 2 * dt
         self.ekf.F, self.ekf.B, self.ekf.Q = F, Bm, Q
-        self.ekf.predict(u=rot @ f - np.array([0.0, 0.0, GRAVITY]))
+        self.ekf.predict(u=np.append(rot @ f - np.array([0.0, 0.0, GRAVITY]), 1.0))
+        # the velocity prior: v_i = 0 with variance s_i^2 / dt
+        for i, sv in enumerate(n.get("velocity_prior", [0.0, 0.0, 0.0])):
+            if sv > 0 and dt > 0:
+                h = np.zeros(N_STATES)
+                h[V + i] = 1.0
+                self._scalar(0.0, lambda x, i=i: x[V + i], lambda x, h=h: h, sv**2 / dt)
 
     # -- measurements ----------------------------------------------------------
     def _scalar(self, z: float, hx, jac, r: float) -> None:
@@ -162,7 +176,7 @@ class FilterpyOdometry:
 
 
 def _every_state_estimator(**kw) -> OdometryEstimator:
-    return OdometryEstimator(wind=True, drag_scale=True, thrust_scale=True, tilt=True, **kw)
+    return OdometryEstimator(wind=True, wind_fit=True, drag_scale=True, thrust_scale=True, tilt=True, **kw)
 
 
 def _compare_with_filterpy(est: OdometryEstimator, log, n_fix: int, body: bool) -> None:
@@ -209,6 +223,10 @@ def sim_est(sim_logs) -> OdometryEstimator:
 
 def test_equals_filterpy_on_a_simulated_flight(sim_est, sim_logs) -> None:
     # simulate("random", 30, seed=0): fixes for 10 s, then dead reckoning; baro, wind, scales, body velocity
+    model = sim_est._core_model()
+    # the twin covers the fitted Gauss-Markov wind and the velocity prior
+    assert np.isfinite(model["noise"]["wind_tau"]) and np.all(np.asarray(model["noise"]["velocity_prior"]) > 0)
+    assert np.any(np.asarray(model["wind_mean"]) != 0)
     _compare_with_filterpy(sim_est, sim_logs[0], n_fix=500, body=True)
 
 
@@ -303,11 +321,16 @@ def test_predict_modes(sim_est, sim_logs) -> None:
 
 
 def test_in_compare_and_beats_imu_only(sim_logs) -> None:
+    # the ablation's IMU-only row: no rotor dynamics, no velocity prior
     est = OdometryEstimator(wind=True)
-    imu = OdometryEstimator(drag=False, thrust=False)
-    comp = compare(sim_logs[1:], sim_logs[:1], estimators={"odometry": est, "imu": imu}, windows=(10.0,),
-                   fusion=False)
-    assert comp.row("odometry", "free").windows[10.0].end_error < comp.row("imu", "free").windows[10.0].end_error
+    imu = OdometryEstimator(drag=False, thrust=False, velocity_prior=False)
+    imu_prior = OdometryEstimator(drag=False, thrust=False)
+    comp = compare(sim_logs[1:], sim_logs[:1], estimators={"odometry": est, "imu": imu, "imu+prior": imu_prior},
+                   windows=(10.0,), fusion=False)
+    end = {k: comp.row(k, "free").windows[10.0].end_error for k in ("odometry", "imu", "imu+prior")}
+    assert end["odometry"] < end["imu"]
+    # the velocity prior fitted on the training flights holds the IMU's drift
+    assert end["imu+prior"] < end["imu"]
 
 
 def test_save_load_and_pickle(sim_est, sim_logs, tmp_path: Path) -> None:
@@ -339,6 +362,8 @@ def test_bad_input(sim_est, sim_logs) -> None:
         OdometryEstimator(drag_model="quadratic")
     with pytest.raises(TypeError, match="wind"):
         OdometryEstimator(wind=1)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="gamma"):
+        OdometryEstimator(learned=True, gamma="best")
     with pytest.raises(ValueError, match="fix_std"):
         OdometryEstimator(fix_std=0.0)
     with pytest.raises(AttributeError, match="no network"):
@@ -398,6 +423,21 @@ def learned_est(sim_logs) -> OdometryEstimator:
     loss = est.fit(sim_logs[1:], epochs=3, progress=False)
     assert loss.shape == (3,) and est.history == list(loss)
     return est
+
+
+def test_gamma_auto_is_chosen_on_held_back_training_data(sim_logs, tmp_path: Path) -> None:
+    est = OdometryEstimator(learned=True, hidden=[8], seed=0)
+    assert est.gamma == "auto"
+    est.fit(sim_logs[1:], epochs=2, progress=False)
+    # one score per candidate (mean outage RMSE on the held-back flight), the best one chosen
+    assert set(est.gamma_scores) == {f"{g:g}" for g in GAMMA_CANDIDATES}
+    best = min(GAMMA_CANDIDATES, key=lambda g: est.gamma_scores[f"{g:g}"])
+    assert est.gamma == best and est.learned is not None and est.learned.gamma == best
+    assert est.lipschitz_bound() <= best * (1 + 1e-3)
+    assert all(np.isfinite(v) and v > 0 for v in est.gamma_scores.values())
+    est.save(tmp_path / "auto.snmnn")
+    back = load_model(tmp_path / "auto.snmnn")
+    assert back.gamma == best and back.gamma_scores == est.gamma_scores and back.config["gamma"] == "auto"
 
 
 def test_out_of_range_rotor_speeds_move_the_measurement_at_most_gamma_times(learned_est, sim_logs) -> None:
@@ -472,7 +512,7 @@ int main(void) {{
     for (long i = 0; i < n; i++) {{
         if (!rd(r, 16)) return 3;
         /* r: t, acc[3], quat[4], rpm[4], baro, pos[3] */
-        if (i > 0) {name}_propagate(&s, r[0] - prev[0], prev + 1, prev + 4);
+        if (i > 0 && {name}_propagate(&s, r[0] - prev[0], prev + 1, prev + 4) < 0) return 7;
         if ({name}_fuse_imu(&s, r + 1, r + 4, r + 8) < 0) return 4;
         if (baro && (i == 0 || r[12] != last_baro)) {{
             if ({name}_fuse_baro(&s, r[12]) < 0) return 5;

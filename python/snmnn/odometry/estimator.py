@@ -3,7 +3,8 @@
 The filter (Rust core, ``snmnn._core.Odometry``; the model is documented in
 ``src/odometry/mod.rs`` and in :mod:`snmnn.odometry`) propagates every native
 IMU sample of a log and fuses at each the rotor-drag and thrust models (and
-the barometer when the log has one). The estimator contract works on the log
+the barometer when the log has one), and after each propagation the velocity
+prior fitted on the training flights. The estimator contract works on the log
 resampled to ``rate_hz`` (:func:`snmnn.estimator.prepare_log`, so a stepper's
 ``t`` and ``truth`` are the baselines' in :func:`snmnn.evaluate.compare`):
 
@@ -43,8 +44,8 @@ from snmnn.odometry.learned import INPUT_GROUPS, LearnedVelocity
 if TYPE_CHECKING:
     from snmnn.logs import FlightLog
 
-__all__ = ["N_STATES", "STATE_NAMES", "WIND_AUTO_GAIN", "OdometryEstimator", "OdometryStepper",
-           "OdometryStream"]
+__all__ = ["GAMMA_CANDIDATES", "N_STATES", "STATE_NAMES", "WIND_AUTO_GAIN", "OdometryEstimator",
+           "OdometryStepper", "OdometryStream"]
 
 #: Number of filter states.
 N_STATES = 16
@@ -52,10 +53,12 @@ N_STATES = 16
 STATE_NAMES = ("px", "py", "pz", "vx", "vy", "vz", "bx", "by", "bz", "dx", "dy", "wx", "wy",
                "drag_scale", "thrust_scale", "baro_offset")
 
-_BOOL_OPTS = ("drag", "thrust", "baro", "tilt", "drag_scale", "thrust_scale")
+_BOOL_OPTS = ("drag", "thrust", "baro", "tilt", "drag_scale", "thrust_scale", "wind_fit", "velocity_prior")
 #: With ``wind="auto"`` the wind is estimated when a constant wind per training
 #: flight explains at least this fraction of the drag residual's variance.
 WIND_AUTO_GAIN = 0.25
+#: The gammas ``gamma="auto"`` chooses from (on held-back training data).
+GAMMA_CANDIDATES: tuple[float, ...] = (0.25, 1.0, 4.0)
 _POS_OPTS = ("rate_hz", "fix_std", "velocity_std", "learned_gate")
 _NONNEG_OPTS = ("bias_std", "tilt_std", "wind_std", "scale_std", "bias_rw", "tilt_rw", "wind_rw",
                 "scale_rw", "baro_rw", "smooth_s", "block_s")
@@ -229,16 +232,27 @@ class OdometryEstimator(BaseEstimator):
             flight explains at least :data:`WIND_AUTO_GAIN` of the drag
             residual's variance.
         drag_scale, thrust_scale: estimate a scale on the fitted drag / thrust coefficient.
+        wind_fit: with the wind state, take the wind's model from the training
+            flights: a Gauss-Markov process reverting to their mean wind, with
+            their wind's spread and correlation time, and its prior from the
+            same (:func:`snmnn.odometry.fit.fit_dynamics`); False: a random
+            walk from zero (``wind_std``, ``wind_rw``).
+        velocity_prior: fuse the velocity prior fitted on the training flights
+            (a zero-velocity pseudo-measurement with the low-frequency power of
+            their velocity: it holds a hovering vehicle's drift and is weak for
+            a fast one).
         fix_std: standard deviation of a position fix (GPS / mocap), m per axis.
         velocity_std: prior std of the initial velocity, m/s.
         bias_std, tilt_std: prior std of the accelerometer bias and world offset
             about their fitted values (plus their spread over training flights), m/s^2.
-        wind_std: prior std of the wind, m/s. scale_std: of the scales.
+        wind_std: prior std of the wind (without ``wind_fit``), m/s. scale_std: of the scales.
         bias_rw, tilt_rw: random walks, m/s^2/sqrt(s); wind_rw m/s/sqrt(s);
             scale_rw 1/sqrt(s); baro_rw m/sqrt(s).
         smooth_s, block_s: of the fit (:func:`snmnn.odometry.fit.fit_dynamics`).
         learned: add the learned body-velocity measurement (:mod:`snmnn.odometry.learned`).
-        gamma: its Lipschitz bound in standardised units (None: the plain MNN).
+        gamma: its Lipschitz bound in standardised units (None: the plain MNN);
+            ``"auto"``: the one of :data:`GAMMA_CANDIDATES` whose filter dead
+            reckons best on held-back training data (:meth:`fit`).
         hidden: its hidden layer widths. learned_inputs: its input groups.
         lr, lr_memory: its SGD learning rates. holdout: the fraction of the
             training data held back to calibrate its covariance.
@@ -257,12 +271,13 @@ class OdometryEstimator(BaseEstimator):
 
     def __init__(self, rate_hz: float = 50.0, drag_model: str = "linear", drag: bool = True,
                  thrust: bool = True, baro: bool = True, tilt: bool = True, wind: bool | str = "auto",
-                 drag_scale: bool = True, thrust_scale: bool = True, fix_std: float = 0.02,
+                 drag_scale: bool = True, thrust_scale: bool = True, wind_fit: bool = False,
+                 velocity_prior: bool = True, fix_std: float = 0.02,
                  velocity_std: float = 1.0, bias_std: float = 0.1, tilt_std: float = 0.05,
                  wind_std: float = 1.0, scale_std: float = 0.05, bias_rw: float = 1e-3,
                  tilt_rw: float = 1e-4, wind_rw: float = 0.05, scale_rw: float = 1e-3,
                  baro_rw: float = 1e-2, smooth_s: float = 0.1, block_s: float = 4.0,
-                 learned: bool = False, gamma: float | None = 1.0, hidden: Sequence[int] = (32,),
+                 learned: bool = False, gamma: float | str | None = "auto", hidden: Sequence[int] = (32,),
                  learned_inputs: Sequence[str] = tuple(INPUT_GROUPS), lr: float = 1e-3,
                  lr_memory: float = 1e-4, holdout: float = 0.25, learned_gate: float = 5.0,
                  learned_output_memory: bool = False, seed: int = 0) -> None:
@@ -292,7 +307,12 @@ class OdometryEstimator(BaseEstimator):
         if not isinstance(learned, (bool, np.bool_)):
             raise TypeError(f"learned: expected a bool, got {type(learned).__name__}")
         self.use_learned = bool(learned)
-        self._learned_opts: dict[str, Any] = {"gamma": None if gamma is None else float(gamma),
+        if isinstance(gamma, str) and gamma != "auto":
+            raise ValueError(f"gamma: expected a number, None or 'auto', got {gamma!r}")
+        self.gamma_option: float | str | None = gamma if gamma == "auto" or gamma is None else float(gamma)
+        self.gamma_scores: dict[str, float] = {}
+        self._learned_opts: dict[str, Any] = {"gamma": None if gamma is None else
+                                              (1.0 if gamma == "auto" else float(gamma)),
                                               "hidden": [int(h) for h in hidden],
                                               "groups": list(learned_inputs), "lr": float(lr),
                                               "lr_memory": float(lr_memory), "holdout": float(holdout),
@@ -318,6 +338,8 @@ class OdometryEstimator(BaseEstimator):
     tilt: bool
     drag_scale: bool
     thrust_scale: bool
+    wind_fit: bool
+    velocity_prior: bool
     fix_std: float
     velocity_std: float
     learned_gate: float
@@ -341,7 +363,7 @@ class OdometryEstimator(BaseEstimator):
         for name in _BOOL_OPTS + _POS_OPTS + _NONNEG_OPTS:
             out[name] = getattr(self, name)
         lo = self._learned_opts
-        out.update(learned=self.use_learned, gamma=lo["gamma"], hidden=list(lo["hidden"]),
+        out.update(learned=self.use_learned, gamma=self.gamma_option, hidden=list(lo["hidden"]),
                    learned_inputs=list(lo["groups"]), lr=lo["lr"], lr_memory=lo["lr_memory"],
                    holdout=lo["holdout"], learned_output_memory=lo["output_memory"])
         return out
@@ -368,8 +390,13 @@ class OdometryEstimator(BaseEstimator):
 
     @property
     def gamma(self) -> float | None:
-        """The learned measurement's gamma (None: no network, or the plain MNN)."""
-        return self._learned_opts["gamma"] if self.use_learned else None
+        """The learned measurement's gamma (None: no network, or the plain MNN; with
+        ``gamma="auto"``, the chosen one once fitted, else "auto")."""
+        if not self.use_learned:
+            return None
+        if self.learned is not None:
+            return self.learned.gamma
+        return self.gamma_option  # type: ignore[return-value]
 
     def lipschitz_bound(self) -> float:
         """The learned measurement's Lipschitz bound in standardised units (exact singular values).
@@ -390,14 +417,39 @@ class OdometryEstimator(BaseEstimator):
                 f"drag={self.drag}, thrust={self.thrust}, learned={self.use_learned}, fitted={self.fitted})")
 
     # -- the filter's model and priors ------------------------------------------
+    def _wind_fitted(self) -> tuple[list[float], float, float] | None:
+        """(mean (2,), stationary std, correlation time) of the fitted Gauss-Markov wind, or None."""
+        dyn = self.dynamics
+        if dyn is None or not (self.wind and self.wind_fit):
+            return None
+        ex = dyn.extra
+        if not all(k in ex for k in ("wind_mean", "wind_std", "wind_tau")):
+            return None
+        std, tau = float(ex["wind_std"]), float(ex["wind_tau"])
+        if not (np.isfinite(std) and std > 0 and np.isfinite(tau) and tau > 0):
+            return None
+        return [float(v) for v in ex["wind_mean"]], std, tau
+
     def _core_model(self) -> dict[str, Any]:
         assert self.dynamics is not None
         m = dict(self.dynamics.model)
         noise = dict(m["noise"])
+        gm = self._wind_fitted()
         noise.update(bias_rw=self.bias_rw, offset_rw=self.tilt_rw if self.tilt else 0.0,
                      wind_rw=self.wind_rw if self.wind else 0.0,
                      drag_scale_rw=self.scale_rw if self.drag_scale else 0.0,
                      thrust_scale_rw=self.scale_rw if self.thrust_scale else 0.0, baro_rw=self.baro_rw)
+        if gm is not None:
+            mean, std, tau = gm
+            noise.update(wind_rw=std * float(np.sqrt(2.0 / tau)), wind_tau=tau)
+            m["wind_mean"] = mean
+            raw = self.dynamics.extra.get("drag_left")
+            if raw is not None:
+                noise["drag"] = [float(v) for v in raw]
+        else:
+            m["wind_mean"] = [0.0, 0.0]
+        prior = self.dynamics.extra.get("velocity_prior") if self.velocity_prior else None
+        noise["velocity_prior"] = [float(v) for v in prior] if prior is not None else [0.0, 0.0, 0.0]
         m.update(noise=noise, use_drag=self.drag, use_thrust=self.thrust, use_baro=self.baro)
         return m
 
@@ -417,7 +469,11 @@ class OdometryEstimator(BaseEstimator):
         var[6:9] = self.bias_std**2 + dyn.bias_spread**2
         if self.tilt:
             var[9:11] = self.tilt_std**2 + dyn.offset_spread**2
-        if self.wind:
+        gm = self._wind_fitted()
+        if gm is not None:
+            x[11:13] = gm[0]
+            var[11:13] = gm[1] ** 2
+        elif self.wind:
             var[11:13] = self.wind_std**2
         if self.drag_scale:
             var[13] = self.scale_std**2
@@ -463,12 +519,52 @@ class OdometryEstimator(BaseEstimator):
         loss = np.zeros(0)
         learned = None
         if self.use_learned:
+            if self.gamma_option == "auto":
+                self._learned_opts["gamma"] = self._choose_gamma(train, epochs)
             learned = LearnedVelocity(**self._learned_opts)
             loss = learned.fit(train, self.rate_hz, dyn.model["omega_max"], epochs, progress=progress,
                                callback=callback)
         self.dynamics, self.learned = dyn, learned
         self._history = [float(v) for v in loss]
         return loss
+
+    def _choose_gamma(self, train: list[FlightLog], epochs: int) -> float:
+        """The gamma of :data:`GAMMA_CANDIDATES` with the lowest mean RMSE over outage windows of
+        held-back training data (the learned measurement's holdout: the last flights, or the
+        last part of a single flight), the filter and its network fitted on the rest."""
+        from snmnn.evaluate import tile_windows
+
+        hold = self._learned_opts["holdout"]
+        if len(train) > 1:
+            n_hold = max(1, round(hold * len(train)))
+            fit_part, held = train[:-n_hold], train[-n_hold:]
+        else:
+            log = train[0]
+            t0, t1 = float(log.t[0]), float(log.t[-1])
+            cut = t0 + (1 - hold) * (t1 - t0)
+            fit_part, held = [log.slice(t0, cut)], [log.slice(cut, t1)]
+        scores: dict[str, float] = {}
+        for g in GAMMA_CANDIDATES:
+            cfg = dict(self.config)
+            cfg.update(gamma=g, learned=True)
+            est = OdometryEstimator(**cfg)
+            est.fit(fit_part, epochs=epochs, progress=False)
+            errs = []
+            for log in held:
+                st = est.stepper(log)
+                span = float(st.t[-1] - st.t[0])
+                window = next((w for w in (10.0, 5.0, 2.0) if span >= 3.0 + w), None)
+                if window is None:
+                    continue
+                for j0, j1 in tile_windows(st.t, window):
+                    e = st.free(j0, j1) - st.truth[j0 + 1 : j1 + 1]
+                    errs.append(float(np.sqrt(np.mean(np.sum(e * e, axis=1)))))
+            if not errs:
+                raise ValueError("gamma='auto': the held-back training data is too short for a 2 s outage "
+                                 "window after a 3 s warm-up; give gamma a value")
+            scores[f"{g:g}"] = float(np.mean(errs))
+        self.gamma_scores = scores
+        return float(min(GAMMA_CANDIDATES, key=lambda g: scores[f"{g:g}"]))
 
     # -- inference -------------------------------------------------------------------
     def stepper(self, log: FlightLog) -> OdometryStepper:
@@ -532,7 +628,8 @@ class OdometryEstimator(BaseEstimator):
 
     # -- persistence -------------------------------------------------------------------
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        meta: dict[str, Any] = {"config": self.config, "fitted": self.fitted, "history": self.history}
+        meta: dict[str, Any] = {"config": self.config, "fitted": self.fitted, "history": self.history,
+                                "gamma_scores": dict(self.gamma_scores)}
         arrays: dict[str, np.ndarray] = {}
         if self.dynamics is not None:
             d = self.dynamics
@@ -568,6 +665,8 @@ class OdometryEstimator(BaseEstimator):
                 if est.use_learned:
                     la = {k[8:]: v for k, v in arrays.items() if k.startswith("learned.")}
                     est.learned = LearnedVelocity.from_state(dict(meta["learned"]), la, source)
+                    est._learned_opts["gamma"] = est.learned.gamma
+                    est.gamma_scores = {str(k): float(v) for k, v in meta.get("gamma_scores", {}).items()}
                     if est.learned.cov is None:
                         raise ValueError("the learned measurement has no covariance")
         except (KeyError, TypeError, ValueError) as exc:
