@@ -188,10 +188,11 @@ from typing import Any, Literal
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
+from scipy.linalg import inv as _inv
 from numpy.typing import NDArray
 
 from snmnn import geodesy
-from snmnn.contract import BaseEstimator, Stepper
+from snmnn.contract import BaseEstimator, BaseStepper, Stepper
 from snmnn.features import rotation_matrices
 from snmnn.live.accuracy import AccuracyModel
 from snmnn.logs import FlightLog
@@ -778,6 +779,12 @@ class FusionFilter:
         baro_c0: initial standard deviation of the baro offset, m.
         fix_latency_s: a fix measured at t_j is fused at the first step t_k >=
             t_j + fix_latency_s, moved back by constant velocity.
+        lean: propagate and update with this class's own copy of filterpy's
+            ``predict``/``update`` arithmetic (the same numpy operations in the
+            same order, so the same bits, tested) without filterpy's per-call
+            bookkeeping (prior/posterior copies, the measurement's deepcopy):
+            the estimators' fused filters use it; the GPS and IMU-only rows,
+            the filterpy reference, do not.
 
     Attributes:
         ekf: the filterpy ``ExtendedKalmanFilter`` (``x``, ``P``).
@@ -788,8 +795,10 @@ class FusionFilter:
     """
 
     def __init__(self, noise: FusionNoise, x0: Array, baro_c0: float,
-                 fix_latency_s: float = 0.0) -> None:
+                 fix_latency_s: float = 0.0, *, lean: bool = False) -> None:
         self.noise = noise
+        self.lean = bool(lean)
+        self._eye10 = np.eye(10)
         ekf = ExtendedKalmanFilter(dim_x=10, dim_z=3)
         ekf.x = np.array(x0, dtype=np.float64)
         ekf.P = np.diag(
@@ -876,7 +885,30 @@ class FusionFilter:
             Q[6:9, 6:9] = eye3 * (self._qb * dt)
             Q[9, 9] = self._qc * dt
             self._last_dt = dt
-        self.ekf.predict(u=accel)
+        if self.lean:
+            # filterpy's ExtendedKalmanFilter.predict, operation for operation
+            ekf = self.ekf
+            F = self._F
+            ekf.x = np.dot(F, ekf.x) + np.dot(self._B, accel)
+            ekf.P = np.dot(F, ekf.P).dot(F.T) + self._Q
+        else:
+            self.ekf.predict(u=accel)
+
+    def _ekf_update(self, z: Array, h: Array, r: Array) -> None:
+        """filterpy's ``ExtendedKalmanFilter.update(z, HJacobian, Hx, R=r)`` with the
+        Jacobian ``h`` and ``Hx(x) = h @ x``, its arithmetic written out (the same
+        operations in the same order) without its bookkeeping (the lean filter)."""
+        ekf = self.ekf
+        P = ekf.P
+        pht = np.dot(P, h.T)
+        s = np.dot(h, pht) + r
+        # scipy's inverse (LU, then getri) of a 1 x 1 matrix is exactly 1 / s
+        si = np.divide(1.0, s) if s.shape == (1, 1) else _inv(s)
+        gain = pht.dot(si)
+        hx = h @ ekf.x
+        ekf.x = ekf.x + np.dot(gain, np.subtract(z, hx))
+        i_kh = self._eye10 - np.dot(gain, h)
+        ekf.P = np.dot(i_kh, P).dot(i_kh.T) + np.dot(gain, r).dot(gain.T)
 
     def net_noise(self, tau_s: float) -> Array:
         """(3, 3) noise of the estimator's fix after ``tau_s`` s of dead reckoning, m^2."""
@@ -955,14 +987,22 @@ class FusionFilter:
                 self._r_both[:3, :3] = r_fix
                 self._z_both[:3] = z
                 self._z_both[3] = self._baro_z[0]
-                self.ekf.update(self._z_both, self._hj_both, self._hx_both, R=self._r_both)
+                if self.lean:
+                    self._ekf_update(self._z_both, self._h_both, self._r_both)
+                else:
+                    self.ekf.update(self._z_both, self._hj_both, self._hx_both, R=self._r_both)
                 use_baro = False
+            elif self.lean:
+                self._ekf_update(z, self._h_fix, r_fix)
             else:
                 self.ekf.update(z, self._hj_fix, self._hx_fix, R=r_fix)
             self.aiding = src
             fused = True
         if use_baro:
-            self.ekf.update(self._baro_z, self._hj_baro, self._hx_baro, R=self._r_baro)
+            if self.lean:
+                self._ekf_update(self._baro_z, self._h_baro, self._r_baro)
+            else:
+                self.ekf.update(self._baro_z, self._hj_baro, self._hx_baro, R=self._r_baro)
         return fused, rejected
 
     def _position_update(self, z: Array, r: Array) -> None:
@@ -1016,7 +1056,9 @@ def _run(
     """
     t, truth, stepper = inp.t, inp.truth, inp.stepper
     m = t.shape[0]
-    filt = FusionFilter(inp.noise, inp.x0, inp.baro_c0, inp.fix_latency_s)
+    # an estimator's fused filter is ours: filterpy's arithmetic without its bookkeeping
+    filt = FusionFilter(inp.noise, inp.x0, inp.baro_c0, inp.fix_latency_s,
+                        lean=stepper is not None)
     state = np.empty((m, 10))
     pos = state[:, :3]
     cov = np.empty((m, 10))
@@ -1030,22 +1072,39 @@ def _run(
         denied = (t > win[0]) & (t <= win[1])
     gps_at = np.zeros(m, dtype=bool) if inp.fix_new is None else inp.fix_new & ~denied
     net_from, net_to = m, 0  # the samples the network is stepped over
+    origin, projection, closed_loop = inp.origin, inp.projection, inp.closed_loop
+    # open loop, the estimator's outputs do not depend on the filter: a BaseStepper
+    # dead-reckons the whole stretch in one call (free: the same steps) and its fixes
+    # go through the geodetic round trip in one batch (row by row the same kernel)
+    net_z: Array | None = None
     if stepper is not None:
         idx = np.flatnonzero(denied[1:]) + 1
         if idx.size:
             net_from, net_to = int(idx[0]), int(idx[-1]) + 1
-            # teacher-forced warm-up over 1 .. net_from-1 (its outputs are not fused);
-            # batched where the stepper has it (every BaseStepper does)
-            warm = getattr(stepper, "warm", None)
-            if callable(warm):
-                warm(net_from)
+            if not closed_loop and isinstance(stepper, BaseStepper):
+                ys = np.asarray(stepper.free(net_from - 1, net_to - 1), dtype=np.float64)
+                bad = ~np.all(np.isfinite(ys), axis=1) if ys.shape == (net_to - net_from, 3) \
+                    else np.ones(1, dtype=bool)
+                if bad.any():
+                    j = int(np.flatnonzero(bad)[0])
+                    got = ys[j] if ys.shape == (net_to - net_from, 3) else ys
+                    raise ValueError(
+                        f"source: {inp.source_name}'s stepper returned {got!r} at sample "
+                        f"{net_from + j}; expected a finite (3,) ENU position"
+                    )
+                net_z = local_from_fix(fix_from_local(ys, origin), origin, projection)
             else:
-                stepper.reset()
-                for j in range(1, net_from):
-                    stepper.step(j, truth[j - 1].copy())
+                # teacher-forced warm-up over 1 .. net_from-1 (its outputs are not fused);
+                # batched where the stepper has it (every BaseStepper does)
+                warm = getattr(stepper, "warm", None)
+                if callable(warm):
+                    warm(net_from)
+                else:
+                    stepper.reset()
+                    for j in range(1, net_from):
+                        stepper.step(j, truth[j - 1].copy())
     tl = t.tolist()
     rot, accel, baro, fix = inp.rot, inp.accel, inp.baro, inp.fix
-    origin, projection, closed_loop = inp.origin, inp.projection, inp.closed_loop
     own: Array | None = None  # the estimator's last output
 
     k_begin = 0
@@ -1070,7 +1129,10 @@ def _run(
             # the estimator's fix measured at this sample: its previous position is
             # the true one at the outage start, then its own last output (closed
             # loop: the filter's last posterior)
-            if stepper is not None and net_from <= k < net_to:
+            if net_z is not None and net_from <= k < net_to:
+                filt.queue(tk, net_z[k - net_from],
+                           filt.net_noise(tl[k - 1] - tl[net_from - 1]), "net")
+            elif stepper is not None and net_from <= k < net_to:
                 if closed_loop:
                     prev = (start.x[:3].copy() if start is not None and k == k_begin
                             else pos[k - 1].copy())
