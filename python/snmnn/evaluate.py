@@ -610,10 +610,12 @@ def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator
         outages = [(float(t[j0]), float(t[j1])) for _, j0, j1 in tiles]
         from snmnn import fusion as _fusion
 
+        gps_pass = None
         if fuse is _fusion.replay and tiles:
             # one GPS-fused pass, then every window from its own start, with the fix's
-            # noise calibrated on outages of the window's length
-            per_window = _fusion._replay_windows(
+            # noise calibrated on outages of the window's length; the pass is also the
+            # "EKF GPS (no outage)" row (the same replay, run once)
+            per_window, gps_pass = _fusion._replay_windows(
                 log, [ws for _, _, ws in sources], outages,
                 [[noises.get(name, {}).get(w) for w, _, _ in tiles] for name, _, _ in sources],
                 rate_hz=rate, projection="wgs84", fix_latency_s=0.0, origin=None,
@@ -630,7 +632,9 @@ def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator
                 track = _on_clock(r, t)
                 acc[(name, "fused")].windows.append(
                     window_result(track[j0 + 1 : j1 + 1], y, t, j0, j1, w))
-        gps = _on_clock(fuse(log, "gps", outage=None, **_replay_kw(fuse, "gps", rate, None)), t)
+        if gps_pass is None:
+            gps_pass = fuse(log, "gps", outage=None, **_replay_kw(fuse, "gps", rate, None))
+        gps = _on_clock(gps_pass, t)
         key = ("EKF GPS (no outage)", "fused")
         acc[key].add(gps[1:], y[1:])
         def gps_window(j0: int, j1: int, g: np.ndarray = gps) -> np.ndarray:

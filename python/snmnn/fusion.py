@@ -1284,9 +1284,10 @@ def replay_windows(
         t0 < t <= t1.
     """
     wins = [_check_window(w, "windows") for w in windows]
-    return _replay_windows(log, sources, wins, [[noise] * len(wins) for _ in sources],
-                           rate_hz=rate_hz, projection=projection, fix_latency_s=fix_latency_s,
-                           origin=origin, closed_loop=closed_loop)
+    out, _ = _replay_windows(log, sources, wins, [[noise] * len(wins) for _ in sources],
+                             rate_hz=rate_hz, projection=projection, fix_latency_s=fix_latency_s,
+                             origin=origin, closed_loop=closed_loop)
+    return out
 
 
 #: FusionNoise fields that only the estimator's fix uses (a GPS-fused pass ignores them)
@@ -1305,9 +1306,18 @@ def _replay_windows(
     fix_latency_s: float,
     origin: tuple[float, float, float] | None,
     closed_loop: bool,
-) -> list[list[FusionResult]]:
+) -> tuple[list[list[FusionResult]], FusionResult]:
     """:func:`replay_windows` with a noise model per source and window (``noises[i][j]``);
-    they may differ only in the estimator fix's fields (:data:`_NET_FIELDS`)."""
+    they may differ only in the estimator fix's fields (:data:`_NET_FIELDS`).
+
+    Also returns the GPS-fused pass the windows start from: it is
+    ``replay(log, "gps", rate_hz=rate_hz)`` with these options, to the bit (a
+    GPS-fused pass does not read the estimator fix's fields).
+
+    Each source's inputs are prepared once (its stepper, its streams on the
+    filter's clock) and shared by its windows, which differ only in the
+    outage and the estimator fix's noise.
+    """
     flat = [FusionNoise() if n is None else n for row in noises for n in row]
     pass_noise = flat[0] if flat else FusionNoise()
     for n in flat:
@@ -1317,24 +1327,27 @@ def _replay_windows(
             raise ValueError("noise: the windows' noise models may differ only in the "
                              f"estimator fix's fields {_NET_FIELDS}")
     common = {"projection": projection, "fix_latency_s": fix_latency_s, "origin": origin}
-    _, checkpoints = _replay(log, "gps", rate_hz=rate_hz, checkpoints=[w[0] for w in wins],
-                             noise=pass_noise, **common)  # type: ignore[arg-type]
+    gps_pass, checkpoints = _replay(log, "gps", rate_hz=rate_hz, checkpoints=[w[0] for w in wins],
+                                    noise=pass_noise, **common)  # type: ignore[arg-type]
     out: list[list[FusionResult]] = []
     for src, row_noise in zip(sources, noises, strict=True):
         row = []
-        for i, ((t0, t1), noise) in enumerate(zip(wins, row_noise, strict=True)):
-            is_est = src is not None and not isinstance(src, str)
-            with warnings.catch_warnings():
-                # what a log lacks was said by the first pass; say it once
-                if i > 0:
-                    warnings.simplefilter("ignore")
-                res, _ = _replay(log, "gps" if src is None else src, outage=(t0, t1),
-                                 rate_hz=None if is_est else rate_hz, start=checkpoints[t0],
-                                 stop=t1, closed_loop=closed_loop, noise=noise,
-                                 **common)  # type: ignore[arg-type]
+        is_est = src is not None and not isinstance(src, str)
+        base: ReplayInputs | None = None
+        for (t0, t1), noise in zip(wins, row_noise, strict=True):
+            if base is None:
+                base = prepare_inputs(log, "gps" if src is None else src, outage=(t0, t1),
+                                      rate_hz=None if is_est else rate_hz, closed_loop=closed_loop,
+                                      noise=noise, stacklevel=3, **common)  # type: ignore[arg-type]
+                inputs = base
+            else:
+                # what a log lacks was said once, by the first window's preparation
+                inputs = replace(base, outage=(t0, t1),
+                                 noise=FusionNoise() if noise is None else noise)
+            res, _ = _run(inputs, start=checkpoints[t0], stop=t1)
             row.append(res)
         out.append(row)
-    return out
+    return out, gps_pass
 
 
 def _replay(
