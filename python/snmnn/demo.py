@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing as mp
 import os
+import sys
 import time
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -85,28 +88,31 @@ def demo_flights(config: DemoConfig) -> list[FlightLog]:
             for i, p in enumerate(config.patterns)]
 
 
-def _figures(res: DemoResult, out: Path, config: DemoConfig) -> None:
+def _figures(sn: Estimator, mnn: Estimator, rec: Any, log: FlightLog, out: Path,
+             config: DemoConfig) -> tuple[dict[str, Path], float]:
+    """Draws the figures of one test flight; returns name -> path and the seconds it took."""
+    tic = time.perf_counter()
     from snmnn import plots
 
-    res.files["loss"] = out / "loss.png"
-    plots.plot_loss({"SN-MNN (gamma=1)": res.sn.history, "MNN (no normalisation)": res.mnn.history},
+    files: dict[str, Path] = {}
+    files["loss"] = out / "loss.png"
+    plots.plot_loss({"SN-MNN (gamma=1)": sn.history, "MNN (no normalisation)": mnn.history},
                     title="Training loss with and without spectral normalisation",
-                    path=res.files["loss"])
-    log = res.test[0]
+                    path=files["loss"])
     name = log.meta.get("pattern", "test flight")
-    sn_t = res.sn.predict(log, mode="teacher")
+    sn_t = sn.predict(log, mode="teacher")
     # one GPS outage in the middle of the flight, as long as the longest window that fits
     t = sn_t.t
     span = t[-1] - t[0]
     length = max([w for w in config.windows if w <= 0.6 * span], default=0.3 * span)
     t0 = float(t[0] + 0.5 * (span - length))
     t1 = t0 + length
-    sn_f = res.sn.predict(log, mode="free", outage_start=t0)
-    mnn_f = res.mnn.predict(log, mode="free", outage_start=t0)
+    sn_f = sn.predict(log, mode="free", outage_start=t0)
+    mnn_f = mnn.predict(log, mode="free", outage_start=t0)
     inside = (sn_f.t > t0) & (sn_f.t <= t1)
     errors = {"SN-MNN (free)": np.where(inside, sn_f.error, np.nan),
               "MNN (free)": np.where(inside, mnn_f.error, np.nan)}
-    rec_st = res.recommended.stepper(log)
+    rec_st = rec.stepper(log)
     j0 = int(np.searchsorted(rec_st.t, t0, side="right")) - 1
     j1 = int(np.searchsorted(rec_st.t, t1, side="right")) - 1
     rec_free = rec_st.free(j0, j1)
@@ -128,28 +134,46 @@ def _figures(res: DemoResult, out: Path, config: DemoConfig) -> None:
     if config.fusion:
         from snmnn.fusion import replay
 
-        fused = replay(log, res.sn, outage=(t0, t1))
-        rec_fused = replay(log, res.recommended, outage=(t0, t1))
-        none = replay(log, "gps", outage=(t0, t1), rate_hz=res.sn.rate_hz)
+        fused = replay(log, sn, outage=(t0, t1))
+        rec_fused = replay(log, rec, outage=(t0, t1))
+        none = replay(log, "gps", outage=(t0, t1), rate_hz=sn.rate_hz)
         tracks["SN-MNN + EKF"] = in_outage(fused.pos, fused.t)
         tracks["recommended + EKF"] = in_outage(rec_fused.pos, rec_fused.t)
         for label, r in (("SN-MNN + EKF", fused), ("recommended + EKF", rec_fused),
                          ("EKF IMU+baro", none)):
             e = np.linalg.norm(r.error(), axis=1)
             errors[label] = np.interp(t, r.t, e)
-    res.files["trajectory"] = out / "trajectory.png"
+    files["trajectory"] = out / "trajectory.png"
     plots.plot_trajectory(sn_t.truth, tracks, t=t, outage=(t0, t1),
                           title=f"Test flight ({name}), {length:g} s GPS outage",
-                          path=res.files["trajectory"])
-    res.files["error"] = out / "error.png"
+                          path=files["trajectory"])
+    files["error"] = out / "error.png"
     plots.plot_error(t, errors, outages=[(t0, t1)],
                      title=f"Position error during a {length:g} s GPS outage ({name})",
-                     path=res.files["error"])
+                     path=files["error"])
+    return files, time.perf_counter() - tic
+
+
+def _pool(tasks: int) -> Executor | None:
+    """Worker processes for the demo's evaluation and figures (None on one core).
+
+    Forked where the platform forks (Linux): the workers start at once with
+    the package already imported. They are started here, before anything
+    else runs in threads of this process.
+    """
+    workers = min(tasks, os.cpu_count() or 1)
+    if workers < 2:
+        return None
+    ctx = mp.get_context("fork") if sys.platform.startswith("linux") else None
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    for f in [pool.submit(os.getpid) for _ in range(workers)]:
+        f.result()
+    return pool
 
 
 def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
              config: DemoConfig | None = None, progress: bool = True,
-             figures: bool = True) -> DemoResult:
+             figures: bool = True, parallel: bool = True) -> DemoResult:
     """Runs the demo and writes its files to ``out``.
 
     Args:
@@ -158,6 +182,11 @@ def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
         config: what to fly and train.
         progress: tqdm bars.
         figures: write the PNG figures.
+        parallel: evaluate the test flights (one per task) and draw the figures
+            in worker processes, as many as there are cores (the same table and
+            figures as one after another; on one core, or with False, they run
+            here in turn). ``seconds`` then holds each stage's own time: the
+            figures' overlaps the evaluation's.
 
     Returns:
         A :class:`DemoResult`; ``files`` has table.md, table.csv, results.json
@@ -181,11 +210,25 @@ def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
     rec.fit(train, epochs=RECOMMENDED_EPOCHS, progress=False)
     seconds["train"] = time.perf_counter() - tic
 
-    tic = time.perf_counter()
-    comp = compare(train, test, estimators={"SN-MNN": sn, "MNN": mnn, "recommended": rec},
-                   windows=cfg.windows,
-                   fusion=None if cfg.fusion else False, progress=progress)
-    seconds["evaluate"] = time.perf_counter() - tic
+    # the test flights are evaluated in worker processes, one task each, and the figures
+    # (which need only the trained estimators) drawn in another meanwhile
+    pool = _pool(len(test) + int(figures)) if parallel else None
+    try:
+        drawn = None
+        if figures and pool is not None:
+            drawn = pool.submit(_figures, sn, mnn, rec, test[0], outdir, cfg)
+        tic = time.perf_counter()
+        comp = compare(train, test, estimators={"SN-MNN": sn, "MNN": mnn, "recommended": rec},
+                       windows=cfg.windows, fusion=None if cfg.fusion else False,
+                       progress=progress, executor=pool)
+        seconds["evaluate"] = time.perf_counter() - tic
+        files: dict[str, Path] = {}
+        if figures:
+            files, seconds["figures"] = (drawn.result() if drawn is not None else
+                                         _figures(sn, mnn, rec, test[0], outdir, cfg))
+    finally:
+        if pool is not None:
+            pool.shutdown()
 
     res = DemoResult(comparison=comp, sn=sn, mnn=mnn, recommended=rec, train=list(train),
                      test=list(test))
@@ -193,10 +236,7 @@ def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
     res.files["table.md"].write_text(comp.to_markdown(), encoding="utf-8")
     res.files["table.csv"] = outdir / "table.csv"
     comp.to_csv(res.files["table.csv"])
-    if figures:
-        tic = time.perf_counter()
-        _figures(res, outdir, cfg)
-        seconds["figures"] = time.perf_counter() - tic
+    res.files.update(files)
     res.seconds = seconds
     summary: dict[str, Any] = {
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()},

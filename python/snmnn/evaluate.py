@@ -40,6 +40,7 @@ import math
 import os
 import textwrap
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -321,6 +322,12 @@ class _Acc:
         self.sq += np.sum((p - y) ** 2, axis=0)
         self.n += p.shape[0]
 
+    def merge(self, other: _Acc) -> None:
+        """Adds another accumulator's figures (one flight's) to this one's."""
+        self.sq += other.sq
+        self.n += other.n
+        self.windows.extend(other.windows)
+
     def row(self, name: str, mode: str, windows: Sequence[float], with_windows: bool) -> Row:
         if self.n:
             ax = np.sqrt(self.sq / self.n)
@@ -561,6 +568,16 @@ def _name_estimators(estimators: Mapping[str, BaseEstimator] | Sequence[BaseEsti
     return named
 
 
+def _flight_rows(log: FlightLog, rate: float, named: dict[str, BaseEstimator], physics: Physics | None,
+                 windows: tuple[float, ...], warmup_s: float, fuse: FusionFn | None,
+                 keys: Sequence[tuple[str, str]], noises: Mapping[str, Any],
+                 imu_row: str) -> dict[tuple[str, str], _Acc]:
+    """One test flight's errors, one accumulator per row (a task of :func:`compare`'s executor)."""
+    acc = {k: _Acc() for k in keys}
+    _evaluate_flight(log, rate, named, physics, windows, warmup_s, fuse, acc, noises, imu_row)
+    return acc
+
+
 def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator], physics: Physics | None,
                      windows: tuple[float, ...], warmup_s: float, fuse: FusionFn | None,
                      acc: dict[tuple[str, str], _Acc], noises: Mapping[str, Any],
@@ -648,7 +665,8 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
             estimators: Mapping[str, BaseEstimator] | Sequence[BaseEstimator] | None = None,
             windows: Sequence[float] = DEFAULT_WINDOWS, epochs: int = 50,
             fusion: FusionFn | bool | None = None, warmup_s: float = WARMUP_S,
-            progress: bool = False, **estimator_options: Any) -> Comparison:
+            progress: bool = False, executor: Executor | None = None,
+            **estimator_options: Any) -> Comparison:
     """Trains (if needed) and evaluates estimators against the baselines on test flights.
 
     Args:
@@ -684,6 +702,13 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
             uncalibrated defaults of :class:`~snmnn.fusion.FusionNoise`.
         warmup_s: seconds before each flight's first window.
         progress: progress bars (training epochs, test flights).
+        executor: a :class:`concurrent.futures.Executor` the test flights are
+            evaluated on, one task per flight (a process pool runs them in
+            parallel: the EKF replays are Python and hold the GIL); None
+            evaluates them one after another here. The table is the same to
+            the bit either way (each flight's sums are added in flight order).
+            With a process pool the estimators, the flights and ``fusion`` are
+            pickled to the workers.
         **estimator_options: passed to :class:`Estimator` for the estimators
             trained here (hidden, features, target, rate_hz, lr, seed, ...).
 
@@ -756,13 +781,24 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
         keys += [(imu_row, "fused"), ("EKF GPS (no outage)", "fused")]
     acc = {k: _Acc() for k in keys}
 
-    flights: Iterable[Any] = test
+    args = (rate, named, physics, windows, warmup_s, fuse, keys, noises, imu_row)
+    parts: Iterable[dict[tuple[str, str], _Acc]]
+    if executor is None:
+        parts = (_flight_rows(log, *args) for log in test)
+    elif isinstance(executor, Executor):
+        futures = [executor.submit(_flight_rows, log, *args) for log in test]
+        parts = (f.result() for f in futures)
+    else:
+        raise TypeError(f"executor: expected a concurrent.futures.Executor or None, got "
+                        f"{type(executor).__name__}")
     if progress:
         from tqdm.auto import tqdm
 
-        flights = tqdm(test, desc="evaluating", unit="flight")
-    for log in flights:
-        _evaluate_flight(log, rate, named, physics, windows, warmup_s, fuse, acc, noises, imu_row)
+        parts = tqdm(parts, total=len(test), desc="evaluating", unit="flight")
+    for part in parts:
+        # flight by flight, in order: the same sums as accumulating in place
+        for k, a in acc.items():
+            a.merge(part[k])
 
     rows = [acc[k].row(k[0], k[1], windows, with_windows=k[1] != "teacher") for k in keys]
     return Comparison(rows=rows, windows=windows, n_test_flights=len(test), rate_hz=rate,
