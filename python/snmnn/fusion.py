@@ -188,8 +188,8 @@ from typing import Any, Literal
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
-from scipy.linalg import inv as _inv
 from numpy.typing import NDArray
+from scipy.linalg import inv as _inv
 
 from snmnn import geodesy
 from snmnn.contract import BaseEstimator, BaseStepper, Stepper

@@ -1,0 +1,184 @@
+"""The replay's fast paths give the same bits as the plain ones.
+
+* the lean filter (filterpy's arithmetic without its bookkeeping, the
+  estimators' fused filters) against filterpy's own predict/update;
+* an open-loop estimator whose stepper is a BaseStepper (dead-reckoned in one
+  ``free`` call, its fixes round-tripped through geodesy in one batch)
+  against the same estimator stepped one sample at a time;
+* the GPS-fused pass that replay windows start from against ``replay``.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import snmnn
+from snmnn import fusion
+from snmnn.contract import BaseStepper
+from snmnn.fusion import FusionFilter, FusionNoise
+
+FIELDS = ("t", "pos", "vel", "bias", "cov", "baro_offset", "truth", "fix_fused", "fix_rejected")
+
+
+def _same(a: fusion.FusionResult, b: fusion.FusionResult) -> None:
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert a.streams_used == b.streams_used and a.source == b.source
+
+
+@pytest.mark.parametrize("noise", [FusionNoise(), FusionNoise(net_fix_position_only=False,
+                                                              source_reset=False, fix_gate=3.0)])
+def test_lean_filter_is_filterpys_arithmetic_to_the_bit(noise: FusionNoise) -> None:
+    rng = np.random.default_rng(3)
+    x0 = rng.standard_normal(10)
+    plain = FusionFilter(noise, x0, 0.2, fix_latency_s=0.03)
+    lean = FusionFilter(noise, x0, 0.2, fix_latency_s=0.03, lean=True)
+    t = 0.0
+    for k in range(400):
+        dt = 0.02 + 1e-17 * k  # a clock whose steps differ in their last bits
+        t += dt
+        q = rng.standard_normal(4)
+        q /= np.linalg.norm(q)
+        rot = snmnn.features.rotation_matrices(q[None])[0]
+        accel = rng.standard_normal(3)
+        baro = None if k % 7 == 3 else float(rng.standard_normal())
+        for f in (plain, lean):
+            f.predict(dt, rot, accel)
+        if k % 3 == 0:  # GPS fixes, fused late (latency: the lagged model)
+            z = x0[:3] + rng.standard_normal(3)
+            for f in (plain, lean):
+                f.queue(t - 0.01, z.copy(), f.r_gps)
+        if 100 <= k < 200:  # the estimator's fix (source changes: resets)
+            z = x0[:3] + 0.1 * rng.standard_normal(3)
+            for f in (plain, lean):
+                f.queue(t, z.copy(), f.net_noise(0.02 * (k - 100)), "net")
+        got = [f.update(t, baro) for f in (plain, lean)]
+        assert got[0] == got[1]
+        np.testing.assert_array_equal(lean.x, plain.x)
+        np.testing.assert_array_equal(lean.P, plain.P)
+    assert plain.resets == lean.resets and (plain.resets > 0) == noise.source_reset
+
+
+class _Drift(BaseStepper):
+    """A BaseStepper that dead-reckons the true increments plus a velocity bias."""
+
+    def __init__(self, log: snmnn.FlightLog, drift: np.ndarray) -> None:
+        super().__init__(log)
+        self.drift = drift
+
+    def _reset(self) -> None:
+        pass
+
+    def _step(self, k: int, prev: np.ndarray) -> np.ndarray:
+        dt = self.t[k] - self.t[k - 1]
+        return prev + (self.truth[k] - self.truth[k - 1]) + self.drift * dt
+
+
+class DriftEstimator:
+    name = "drift"
+
+    def __init__(self, rate_hz: float = 50.0, drift: tuple[float, float, float] = (0.3, -0.2, 0.05)):
+        self.rate_hz = rate_hz
+        self.drift = np.array(drift)
+
+    def stepper(self, log: snmnn.FlightLog) -> BaseStepper:
+        return _Drift(log.resample(self.rate_hz), self.drift)
+
+
+class _OneByOne:
+    """The same stepper behind the bare Stepper protocol (no free: stepped per sample)."""
+
+    def __init__(self, st: BaseStepper) -> None:
+        self.st, self.t, self.truth = st, st.t, st.truth
+
+    def reset(self) -> None:
+        self.st.reset()
+
+    def warm(self, k: int) -> np.ndarray:
+        return self.st.warm(k)
+
+    def step(self, k: int, prev_pos: np.ndarray) -> np.ndarray:
+        return self.st.step(k, prev_pos)
+
+
+class OneByOne:
+    def __init__(self, est: object) -> None:
+        self.est = est
+        self.name = getattr(est, "name", None) or type(est).__name__
+
+    def stepper(self, log: snmnn.FlightLog) -> _OneByOne:
+        return _OneByOne(self.est.stepper(log))  # type: ignore[attr-defined]
+
+
+@pytest.fixture(scope="module")
+def flights() -> tuple[list[snmnn.FlightLog], snmnn.FlightLog]:
+    train = [snmnn.simulate("random", 20.0, seed=31)]
+    return train, snmnn.simulate("square", 20.0, seed=32)
+
+
+@pytest.fixture(scope="module")
+def estimators(flights: tuple[list[snmnn.FlightLog], snmnn.FlightLog]) -> list[object]:
+    train, _ = flights
+    sn = snmnn.Estimator(gamma=1.0, hidden=[8], seed=0)
+    sn.fit(train, epochs=2, progress=False)
+    rec = snmnn.recommended(seed=0)
+    rec.fit(train, progress=False)
+    return [DriftEstimator(), sn, rec]
+
+
+@pytest.mark.parametrize("which", [0, 1, 2], ids=["drift", "SN-MNN", "recommended"])
+@pytest.mark.parametrize("projection", ["wgs84", "px4"])
+def test_open_loop_estimator_in_one_batch_equals_stepping_it(flights, estimators, which: int,
+                                                             projection: str) -> None:
+    _, log = flights
+    est = estimators[which]
+    slow = OneByOne(est)
+    noise = FusionNoise(net_fix_h_rate=0.3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for outage in (None, (4.0, 9.5)):
+            fast = fusion.replay(log, est, outage=outage, projection=projection, noise=noise)
+            plain = fusion.replay(log, slow, outage=outage, projection=projection, noise=noise)
+            plain.source = fast.source  # the wrapper's name
+            _same(fast, plain)
+        wins = [(3.0, 5.0), (5.0, 15.0), (12.0, 14.0)]
+        fast_w = fusion.replay_windows(log, [est], wins, rate_hz=50.0, projection=projection)
+        plain_w = fusion.replay_windows(log, [slow], wins, rate_hz=50.0, projection=projection)
+    for a, b in zip(fast_w[0], plain_w[0], strict=True):
+        b.source = a.source
+        _same(a, b)
+    # not trivially equal: the windows dead-reckon apart from each other
+    assert not np.array_equal(fast_w[0][0].pos[-1], fast_w[0][2].pos[-1])
+
+
+def test_open_loop_estimator_returning_nan_is_named(flights) -> None:
+    _, log = flights
+
+    class NaNAfter(_Drift):
+        def _step(self, k: int, prev: np.ndarray) -> np.ndarray:
+            return np.full(3, np.nan) if k == 300 else super()._step(k, prev)
+
+    class Est(DriftEstimator):
+        name = "nan-est"
+
+        def stepper(self, log: snmnn.FlightLog) -> BaseStepper:
+            return NaNAfter(log.resample(self.rate_hz), self.drift)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(ValueError, match=r"nan-est's stepper returned .* at sample 300"):
+            fusion.replay(log, Est(), outage=(4.0, 9.5))
+
+
+def test_the_windows_gps_pass_is_the_gps_replay(flights, estimators) -> None:
+    _, log = flights
+    wins = [(3.0, 5.0), (8.0, 13.0)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        noise = FusionNoise(net_fix_h=0.7, net_fix_h_rate=0.2)  # only the estimator's fields differ
+        _, gps_pass = fusion._replay_windows(
+            log, [estimators[1], None], wins, [[noise, noise], [noise, noise]], rate_hz=50.0,
+            projection="wgs84", fix_latency_s=0.0, origin=None, closed_loop=False)
+        _same(gps_pass, fusion.replay(log, "gps", rate_hz=50.0))
