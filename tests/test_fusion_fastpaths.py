@@ -182,3 +182,22 @@ def test_the_windows_gps_pass_is_the_gps_replay(flights, estimators) -> None:
             log, [estimators[1], None], wins, [[noise, noise], [noise, noise]], rate_hz=50.0,
             projection="wgs84", fix_latency_s=0.0, origin=None, closed_loop=False)
         _same(gps_pass, fusion.replay(log, "gps", rate_hz=50.0))
+
+
+def test_position_update_without_lag_is_the_general_one_to_the_bit() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        a = rng.standard_normal((10, 10))
+        p = a @ a.T + 0.1 * np.eye(10)
+        x = rng.standard_normal(10)
+        z = rng.standard_normal(3)
+        r = np.diag(rng.uniform(0.01, 1.0, 3))
+        out = []
+        for no_lag in (False, True):
+            f = FusionFilter(FusionNoise(), x, 0.2, lean=True)
+            f.ekf.P = p.copy()
+            f._position_update(z, r, no_lag=no_lag)
+            out.append((f.x.copy(), f.P.copy()))
+        np.testing.assert_array_equal(out[0][0], out[1][0])
+        np.testing.assert_array_equal(out[0][1], out[1][1])
+        assert not np.array_equal(out[0][0], x)  # the fix moved the position

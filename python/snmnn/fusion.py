@@ -191,6 +191,14 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 from scipy.linalg import inv as _inv
 
+try:  # numpy's solve kernel, which np.linalg.solve calls after checking its arguments
+    from numpy.linalg import _umath_linalg
+
+    def _solve(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+        return _umath_linalg.solve(a, b, signature="dd->d")  # type: ignore[no-any-return]
+except ImportError:  # pragma: no cover - another numpy layout
+    _solve = np.linalg.solve
+
 from snmnn import geodesy
 from snmnn.contract import BaseEstimator, BaseStepper, Stepper
 from snmnn.features import rotation_matrices
@@ -813,6 +821,9 @@ class FusionFilter:
         self._qa, self._qb = noise.acc_noise**2, noise.acc_bias_rw**2
         self._qc = noise.baro_drift**2
         self._last_dt = -1.0
+        # B and Q of each step length met (a uniform clock has a handful, differing in
+        # their last bits), built once each
+        self._by_dt: dict[float, tuple[Array, Array]] = {}
         self._f_pb = self._F[0:3, 6:9]
         self._f_vb = self._F[3:6, 6:9]
 
@@ -875,15 +886,23 @@ class FusionFilter:
         np.multiply(rot, -0.5 * dt * dt, out=self._f_pb)
         np.multiply(rot, -dt, out=self._f_vb)
         if dt != self._last_dt:
-            eye3, qa, F, B, Q = self._eye3, self._qa, self._F, self._B, self._Q
+            eye3, F = self._eye3, self._F
             F[0:3, 3:6] = eye3 * dt
-            B[0:3] = eye3 * (0.5 * dt * dt)
-            B[3:6] = eye3 * dt
-            Q[0:3, 0:3] = eye3 * (qa * dt**3 / 3)
-            Q[0:3, 3:6] = Q[3:6, 0:3] = eye3 * (qa * dt**2 / 2)
-            Q[3:6, 3:6] = eye3 * (qa * dt)
-            Q[6:9, 6:9] = eye3 * (self._qb * dt)
-            Q[9, 9] = self._qc * dt
+            bq = self._by_dt.get(dt)
+            if bq is None:
+                qa = self._qa
+                B = np.zeros((10, 3))
+                Q = np.zeros((10, 10))
+                B[0:3] = eye3 * (0.5 * dt * dt)
+                B[3:6] = eye3 * dt
+                Q[0:3, 0:3] = eye3 * (qa * dt**3 / 3)
+                Q[0:3, 3:6] = Q[3:6, 0:3] = eye3 * (qa * dt**2 / 2)
+                Q[3:6, 3:6] = eye3 * (qa * dt)
+                Q[6:9, 6:9] = eye3 * (self._qb * dt)
+                Q[9, 9] = self._qc * dt
+                bq = self._by_dt[dt] = (B, Q)
+            self._B, self._Q = bq
+            self.ekf.B, self.ekf.Q = bq
             self._last_dt = dt
         if self.lean:
             # filterpy's ExtendedKalmanFilter.predict, operation for operation
@@ -900,6 +919,9 @@ class FusionFilter:
         operations in the same order) without its bookkeeping (the lean filter)."""
         ekf = self.ekf
         P = ekf.P
+        if h is self._h_baro:
+            self._baro_update(z, r)
+            return
         pht = np.dot(P, h.T)
         s = np.dot(h, pht) + r
         # scipy's inverse (LU, then getri) of a 1 x 1 matrix is exactly 1 / s
@@ -908,6 +930,24 @@ class FusionFilter:
         hx = h @ ekf.x
         ekf.x = ekf.x + np.dot(gain, np.subtract(z, hx))
         i_kh = self._eye10 - np.dot(gain, h)
+        ekf.P = np.dot(i_kh, P).dot(i_kh.T) + np.dot(gain, r).dot(gain.T)
+
+    def _baro_update(self, z: Array, r: Array) -> None:
+        """:meth:`_ekf_update` for the barometer (``H`` picks ``p_z + c``) with the products
+        by H's zeros and ones, and its two-term sums, done directly: each is exact (a
+        product by 0 or 1, or one rounded sum of two terms, in any order), so the
+        bits are filterpy's; the dense products stay as filterpy computes them."""
+        ekf = self.ekf
+        P = ekf.P
+        x = ekf.x
+        pht = (P[:, 2] + P[:, 9]).reshape(10, 1)  # P H^T
+        s = (pht[2] + pht[9]).reshape(1, 1) + r  # H P H^T + R
+        gain = pht * np.divide(1.0, s)[0, 0]
+        y = np.subtract(z, x[2] + x[9])
+        ekf.x = x + gain[:, 0] * y[0]
+        i_kh = self._eye10.copy()
+        i_kh[:, 2] -= gain[:, 0]
+        i_kh[:, 9] -= gain[:, 0]
         ekf.P = np.dot(i_kh, P).dot(i_kh.T) + np.dot(gain, r).dot(gain.T)
 
     def net_noise(self, tau_s: float) -> Array:
@@ -981,7 +1021,7 @@ class FusionFilter:
                 rejected = True
                 continue
             if src == "net" and noise.net_fix_position_only:
-                self._position_update(z, r_fix)
+                self._position_update(z, r_fix, lag == 0.0)
             elif use_baro:
                 self._h_both[:3] = self._h_fix
                 self._r_both[:3, :3] = r_fix
@@ -1005,7 +1045,7 @@ class FusionFilter:
                 self.ekf.update(self._baro_z, self._hj_baro, self._hx_baro, R=self._r_baro)
         return fused, rejected
 
-    def _position_update(self, z: Array, r: Array) -> None:
+    def _position_update(self, z: Array, r: Array, no_lag: bool = False) -> None:
         """A fix that corrects the position only (Schmidt's consider-state update).
 
         The Kalman gain's rows of velocity, bias and baro offset are zeroed and
@@ -1013,9 +1053,25 @@ class FusionFilter:
         the fix's errors are correlated over the outage, so it must not teach
         the filter a velocity. filterpy's update has no such option, so this
         one is written out (as filterpy writes its own).
+
+        ``no_lag``: the fix is fused when measured, so ``H = [I, 0, 0]``; the
+        products by H's zeros and ones are then taken directly (each exact: the
+        same bits) and the linear solve calls numpy's kernel without its
+        wrapper's checks (the same kernel: the same bits).
         """
         h = self._h_fix
         P = self.ekf.P
+        if no_lag:
+            x = self.ekf.x
+            pht = P[:, :3]
+            gain = _solve(P[:3, :3] + r, pht.T).T
+            gain[3:] = 0.0
+            x = x + gain @ (z - x[:3])
+            i_kh = self._eye10.copy()
+            i_kh[:, :3] -= gain
+            self.ekf.x = x
+            self.ekf.P = i_kh @ P @ i_kh.T + gain @ r @ gain.T
+            return
         pht = P @ h.T
         gain = np.linalg.solve(h @ pht + r, pht.T).T
         gain[3:] = 0.0
