@@ -6,7 +6,9 @@ that is not a checkout, with ``PYTHONPATH`` set to one build's ``python/``
 directory. Reference and new runs alternate (reference first, then new, then
 reference again, ...), so both see the same load on a shared machine.
 Printed per demo: end-to-end wall seconds (min / median over the repeats) of
-each build and the ratio reference / new, the per-stage seconds the demo
+each build and the ratio reference / new, the CPU seconds of the demo and
+its worker processes (user + system: less sensitive than the wall time to
+what else the machine runs), the per-stage seconds the demo
 itself records (``results.json``), and whether the two builds wrote the same
 table: ``table.csv`` byte for byte, the rows of ``results.json`` (every
 float at full precision) and the table printed on stdout.
@@ -24,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -44,16 +47,19 @@ def run_demo(python_dir: Path, quick: bool, out: Path, scratch: Path) -> dict[st
     env.setdefault("MPLBACKEND", "Agg")
     cmd = [sys.executable, "-c", "import sys; from snmnn.cli import main; sys.exit(main())",
            "demo", "--out", str(out), "--no-progress"] + (["--quick"] if quick else [])
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     tic = time.perf_counter()
     proc = subprocess.run(cmd, cwd=scratch, env=env, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - tic
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if proc.returncode != 0:
         raise SystemExit(f"demo failed under {python_dir}:\n{proc.stderr[-3000:]}")
     results = json.loads((out / "results.json").read_text(encoding="utf-8"))
     # the printed table: every stdout line but the timings and the file paths
     table = [ln for ln in proc.stdout.splitlines()
              if not ln.startswith(("time:", "wrote "))]
-    return {"wall": wall, "seconds": results["seconds"], "rows": results["rows"],
+    return {"wall": wall, "cpu": cpu, "seconds": results["seconds"], "rows": results["rows"],
             "csv": (out / "table.csv").read_bytes(), "stdout": table}
 
 
@@ -84,6 +90,7 @@ def bench(reference: Path, quick: bool, repeats: int) -> bool:
         print(f"  {what:<22} {_span(n):>17} {_span(r):>17} {ratio_min:9.2f}x {ratio_med:9.2f}x")
 
     line("end to end (wall)", [x["wall"] for x in new], [x["wall"] for x in ref])
+    line("CPU, all processes", [x["cpu"] for x in new], [x["cpu"] for x in ref])
     for stage in STAGES:
         line(f"  {stage}", [x["seconds"].get(stage, 0.0) for x in new],
              [x["seconds"].get(stage, 0.0) for x in ref])

@@ -178,10 +178,52 @@ def test_the_windows_gps_pass_is_the_gps_replay(flights, estimators) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         noise = FusionNoise(net_fix_h=0.7, net_fix_h_rate=0.2)  # only the estimator's fields differ
-        _, gps_pass = fusion._replay_windows(
+        _, gps_pass, _ = fusion._replay_windows(
             log, [estimators[1], None], wins, [[noise, noise], [noise, noise]], rate_hz=50.0,
             projection="wgs84", fix_latency_s=0.0, origin=None, closed_loop=False)
         _same(gps_pass, fusion.replay(log, "gps", rate_hz=50.0))
+
+
+def test_windows_and_whole_flights_run_side_by_side_equal_one_replay_each(flights,
+                                                                         estimators) -> None:
+    """The stacked runs (several estimators, windows of two lengths, whole flights, each
+    with its own noise) give each replay's bits, and the stacks are really used."""
+    _, log = flights
+    wins = [(3.0, 5.0), (5.0, 7.0), (7.0, 9.0), (3.0, 13.0), (13.0, 15.0)]
+    sources = [estimators[1], estimators[2], None, estimators[0]]
+    noises = [[FusionNoise(net_fix_h=0.2 + 0.1 * i, net_fix_h_rate=0.05 * j) for j in range(len(wins))]
+              for i in range(len(sources))]
+    whole_noises = [FusionNoise(net_fix_v_rate=0.4), None, None, FusionNoise(net_fix_h=0.9)]
+    calls: list[int] = []
+    run = fusion._fusion_batch._run_stack
+
+    def counting(plans):  # type: ignore[no-untyped-def]
+        calls.append(len(plans))
+        return run(plans)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fusion._fusion_batch._run_stack = counting
+        try:
+            got, _, whole = fusion._replay_windows(
+                log, sources, wins, noises, rate_hz=50.0, projection="wgs84", fix_latency_s=0.0,
+                origin=None, closed_loop=False, whole_noises=whole_noises)
+        finally:
+            fusion._fusion_batch._run_stack = run
+        # four estimator windows of 2 s, one of 10 s per estimator; three whole flights
+        assert sorted(calls) == [1 * 3, 3, 4 * 3]
+        for i, src in enumerate(sources):
+            for j, win in enumerate(wins):
+                full = fusion.replay(log, "gps" if src is None else src, outage=win,
+                                     rate_hz=50.0 if src is None else None, noise=noises[i][j])
+                inside = (full.t > win[0]) & (full.t <= win[1])
+                for f in ("pos", "cov", "vel", "bias"):
+                    np.testing.assert_array_equal(getattr(got[i][j], f),
+                                                  getattr(full, f)[inside], err_msg=f"{i} {j} {f}")
+            if src is None:
+                assert whole[i] is None
+            else:
+                _same(whole[i], fusion.replay(log, src, noise=whole_noises[i]))
 
 
 def test_position_update_without_lag_is_the_general_one_to_the_bit() -> None:

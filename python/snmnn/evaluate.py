@@ -632,18 +632,29 @@ def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator
             # one GPS-fused pass, then every window from its own start, with the fix's
             # noise calibrated on outages of the window's length; the pass is also the
             # "EKF GPS (no outage)" row (the same replay, run once)
-            per_window, gps_pass = _fusion._replay_windows(
+            whole_noises = []
+            for name, _, _ in sources:
+                by_length = noises.get(name, {})
+                whole_noises.append(by_length.get(max(by_length)) if by_length else None)
+            per_window, gps_pass, wholes = _fusion._replay_windows(
                 log, [ws for _, _, ws in sources], outages,
                 [[noises.get(name, {}).get(w) for w, _, _ in tiles] for name, _, _ in sources],
                 rate_hz=rate, projection="wgs84", fix_latency_s=0.0, origin=None,
-                closed_loop=False)
+                closed_loop=False, whole_noises=whole_noises)
+            # the estimators' whole-flight replays come with their windows (the IMU-only
+            # row's is of source None, replayed below)
+            wholes = [w if ws is whole_src else None
+                      for w, (_, whole_src, ws) in zip(wholes, sources, strict=True)]
         else:
             per_window = [[fuse(log, ws, outage=o) for o in outages] for _, _, ws in sources]
-        for (name, whole_src, _), results in zip(sources, per_window, strict=True):
+            wholes = [None] * len(sources)
+        for (name, whole_src, _), results, pre in zip(sources, per_window, wholes, strict=True):
             by_length = noises.get(name, {})
             whole_noise = by_length.get(max(by_length)) if by_length else None
-            whole = _on_clock(fuse(log, whole_src, outage=None,
-                                   **_replay_kw(fuse, whole_src, rate, whole_noise)), t)
+            if pre is None:
+                pre = fuse(log, whole_src, outage=None,
+                           **_replay_kw(fuse, whole_src, rate, whole_noise))
+            whole = _on_clock(pre, t)
             acc[(name, "fused")].add(whole[1:], y[1:])
             for (w, j0, j1), r in zip(tiles, results):
                 track = _on_clock(r, t)

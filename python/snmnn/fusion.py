@@ -199,7 +199,7 @@ try:  # numpy's solve kernel, which np.linalg.solve calls after checking its arg
 except ImportError:  # pragma: no cover - another numpy layout
     _solve = np.linalg.solve
 
-from snmnn import geodesy
+from snmnn import _fusion_batch, geodesy
 from snmnn.contract import BaseEstimator, BaseStepper, Stepper
 from snmnn.features import rotation_matrices
 from snmnn.live.accuracy import AccuracyModel
@@ -890,17 +890,7 @@ class FusionFilter:
             F[0:3, 3:6] = eye3 * dt
             bq = self._by_dt.get(dt)
             if bq is None:
-                qa = self._qa
-                B = np.zeros((10, 3))
-                Q = np.zeros((10, 10))
-                B[0:3] = eye3 * (0.5 * dt * dt)
-                B[3:6] = eye3 * dt
-                Q[0:3, 0:3] = eye3 * (qa * dt**3 / 3)
-                Q[0:3, 3:6] = Q[3:6, 0:3] = eye3 * (qa * dt**2 / 2)
-                Q[3:6, 3:6] = eye3 * (qa * dt)
-                Q[6:9, 6:9] = eye3 * (self._qb * dt)
-                Q[9, 9] = self._qc * dt
-                bq = self._by_dt[dt] = (B, Q)
+                bq = self._by_dt[dt] = _process_matrices(dt, self._qa, self._qb, self._qc)
             self._B, self._Q = bq
             self.ekf.B, self.ekf.Q = bq
             self._last_dt = dt
@@ -1094,7 +1084,80 @@ class FusionFilter:
         self._last_lag = math.nan
 
 
+def _process_matrices(dt: float, qa: float, qb: float, qc: float) -> tuple[Array, Array]:
+    """(10, 3) B and (10, 10) Q of one step of ``dt`` seconds (``qa``, ``qb``, ``qc``: the
+    squared accelerometer noise density, bias random walk and baro drift)."""
+    eye3 = np.eye(3)
+    B = np.zeros((10, 3))
+    Q = np.zeros((10, 10))
+    B[0:3] = eye3 * (0.5 * dt * dt)
+    B[3:6] = eye3 * dt
+    Q[0:3, 0:3] = eye3 * (qa * dt**3 / 3)
+    Q[0:3, 3:6] = Q[3:6, 0:3] = eye3 * (qa * dt**2 / 2)
+    Q[3:6, 3:6] = eye3 * (qa * dt)
+    Q[6:9, 6:9] = eye3 * (qb * dt)
+    Q[9, 9] = qc * dt
+    return B, Q
+
+
 # --------------------------------------------------------------- 3. the loop
+
+
+def _denied(inp: ReplayInputs) -> tuple[NDArray[np.bool_], NDArray[np.bool_], int, int]:
+    """(denied, gps_at, net_from, net_to): the samples without the real fix, those
+    with a real fix to fuse, and the samples net_from..net_to-1 the estimator is
+    stepped over (m, 0 without an estimator or an outage)."""
+    t, m = inp.t, inp.t.shape[0]
+    win = inp.outage
+    if win is None:
+        denied = np.ones(m, dtype=bool) if inp.stepper is not None else np.zeros(m, dtype=bool)
+    else:
+        denied = (t > win[0]) & (t <= win[1])
+    gps_at = np.zeros(m, dtype=bool) if inp.fix_new is None else inp.fix_new & ~denied
+    net_from, net_to = m, 0
+    if inp.stepper is not None:
+        idx = np.flatnonzero(denied[1:]) + 1
+        if idx.size:
+            net_from, net_to = int(idx[0]), int(idx[-1]) + 1
+    return denied, gps_at, net_from, net_to
+
+
+def _open_loop_fixes(inp: ReplayInputs, net_from: int, net_to: int) -> Array:
+    """The estimator's fixes at samples net_from..net_to-1 as local metres, open loop.
+
+    Its outputs do not depend on the filter: a BaseStepper dead-reckons the whole
+    stretch in one call (``free``: the same steps as one at a time) and the
+    fixes go through the geodetic round trip in one batch (row by row the same
+    kernel).
+    """
+    stepper = inp.stepper
+    assert isinstance(stepper, BaseStepper)
+    ys = np.asarray(stepper.free(net_from - 1, net_to - 1), dtype=np.float64)
+    shape_ok = ys.shape == (net_to - net_from, 3)
+    bad = ~np.all(np.isfinite(ys), axis=1) if shape_ok else np.ones(1, dtype=bool)
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"source: {inp.source_name}'s stepper returned {ys[j] if shape_ok else ys!r} at "
+            f"sample {net_from + j}; expected a finite (3,) ENU position"
+        )
+    return local_from_fix(fix_from_local(ys, inp.origin), inp.origin, inp.projection)
+
+
+def _stacked_plan(inp: ReplayInputs, start: _Checkpoint | None,
+                  stop: float | None) -> _fusion_batch.Plan | None:
+    """A plan for :mod:`snmnn._fusion_batch` when this replay is one its stacks run."""
+    if inp.stepper is None or inp.closed_loop or not isinstance(inp.stepper, BaseStepper):
+        return None
+    _, gps_at, net_from, net_to = _denied(inp)
+    k_end = inp.t.shape[0] if stop is None else int(np.searchsorted(inp.t, stop, side="right"))
+    noise = inp.noise
+    p0 = np.diag(np.r_[np.repeat([noise.pos0**2, noise.vel0**2, noise.bias0**2], 3),
+                       inp.baro_c0**2])
+    plan = _fusion_batch.plan(inp, start, k_end, net_from, net_to, gps_at, p0)
+    if plan is not None:
+        plan.net_z = _open_loop_fixes(inp, net_from, net_to)
+    return plan
 
 
 def _run(
@@ -1122,43 +1185,22 @@ def _run(
     rejected = np.zeros(m, dtype=bool)
     # where a fix is measured: the network's window, the real fix outside it
     win = inp.outage
-    if win is None:
-        denied = np.ones(m, dtype=bool) if stepper is not None else np.zeros(m, dtype=bool)
-    else:
-        denied = (t > win[0]) & (t <= win[1])
-    gps_at = np.zeros(m, dtype=bool) if inp.fix_new is None else inp.fix_new & ~denied
-    net_from, net_to = m, 0  # the samples the network is stepped over
+    _, gps_at, net_from, net_to = _denied(inp)
     origin, projection, closed_loop = inp.origin, inp.projection, inp.closed_loop
-    # open loop, the estimator's outputs do not depend on the filter: a BaseStepper
-    # dead-reckons the whole stretch in one call (free: the same steps) and its fixes
-    # go through the geodetic round trip in one batch (row by row the same kernel)
     net_z: Array | None = None
-    if stepper is not None:
-        idx = np.flatnonzero(denied[1:]) + 1
-        if idx.size:
-            net_from, net_to = int(idx[0]), int(idx[-1]) + 1
-            if not closed_loop and isinstance(stepper, BaseStepper):
-                ys = np.asarray(stepper.free(net_from - 1, net_to - 1), dtype=np.float64)
-                bad = ~np.all(np.isfinite(ys), axis=1) if ys.shape == (net_to - net_from, 3) \
-                    else np.ones(1, dtype=bool)
-                if bad.any():
-                    j = int(np.flatnonzero(bad)[0])
-                    got = ys[j] if ys.shape == (net_to - net_from, 3) else ys
-                    raise ValueError(
-                        f"source: {inp.source_name}'s stepper returned {got!r} at sample "
-                        f"{net_from + j}; expected a finite (3,) ENU position"
-                    )
-                net_z = local_from_fix(fix_from_local(ys, origin), origin, projection)
+    if stepper is not None and net_from < net_to:
+        if not closed_loop and isinstance(stepper, BaseStepper):
+            net_z = _open_loop_fixes(inp, net_from, net_to)
+        else:
+            # teacher-forced warm-up over 1 .. net_from-1 (its outputs are not fused);
+            # batched where the stepper has it (every BaseStepper does)
+            warm = getattr(stepper, "warm", None)
+            if callable(warm):
+                warm(net_from)
             else:
-                # teacher-forced warm-up over 1 .. net_from-1 (its outputs are not fused);
-                # batched where the stepper has it (every BaseStepper does)
-                warm = getattr(stepper, "warm", None)
-                if callable(warm):
-                    warm(net_from)
-                else:
-                    stepper.reset()
-                    for j in range(1, net_from):
-                        stepper.step(j, truth[j - 1].copy())
+                stepper.reset()
+                for j in range(1, net_from):
+                    stepper.step(j, truth[j - 1].copy())
     tl = t.tolist()
     rot, accel, baro, fix = inp.rot, inp.accel, inp.baro, inp.fix
     own: Array | None = None  # the estimator's last output
@@ -1340,7 +1382,7 @@ def replay_windows(
         t0 < t <= t1.
     """
     wins = [_check_window(w, "windows") for w in windows]
-    out, _ = _replay_windows(log, sources, wins, [[noise] * len(wins) for _ in sources],
+    out, _, _ = _replay_windows(log, sources, wins, [[noise] * len(wins) for _ in sources],
                              rate_hz=rate_hz, projection=projection, fix_latency_s=fix_latency_s,
                              origin=origin, closed_loop=closed_loop)
     return out
@@ -1362,13 +1404,17 @@ def _replay_windows(
     fix_latency_s: float,
     origin: tuple[float, float, float] | None,
     closed_loop: bool,
-) -> tuple[list[list[FusionResult]], FusionResult]:
+    whole_noises: Sequence[FusionNoise | None] | None = None,
+) -> tuple[list[list[FusionResult]], FusionResult, list[FusionResult | None]]:
     """:func:`replay_windows` with a noise model per source and window (``noises[i][j]``);
     they may differ only in the estimator fix's fields (:data:`_NET_FIELDS`).
 
     Also returns the GPS-fused pass the windows start from: it is
     ``replay(log, "gps", rate_hz=rate_hz)`` with these options, to the bit (a
-    GPS-fused pass does not read the estimator fix's fields).
+    GPS-fused pass does not read the estimator fix's fields); and, with
+    ``whole_noises``, for each estimator source i its replay over the whole
+    flight (``replay(log, source, noise=whole_noises[i])`` with these
+    options, to the bit; None for the other sources).
 
     Each source's inputs are prepared once (its stepper, its streams on the
     filter's clock) and shared by its windows, which differ only in the
@@ -1385,12 +1431,17 @@ def _replay_windows(
     common = {"projection": projection, "fix_latency_s": fix_latency_s, "origin": origin}
     gps_pass, checkpoints = _replay(log, "gps", rate_hz=rate_hz, checkpoints=[w[0] for w in wins],
                                     noise=pass_noise, **common)  # type: ignore[arg-type]
-    out: list[list[FusionResult]] = []
-    for src, row_noise in zip(sources, noises, strict=True):
-        row = []
+    out: list[list[FusionResult | None]] = []
+    whole: list[FusionResult | None] = [None] * len(sources)
+    # open-loop estimator replays of the default fused mode run side by side (stacks of
+    # equal length, :mod:`snmnn._fusion_batch`); the others one by one
+    plans: list[_fusion_batch.Plan] = []
+    slots: list[tuple[int, int]] = []  # (source, window; -1: the whole flight) of each plan
+    for i, (src, row_noise) in enumerate(zip(sources, noises, strict=True)):
+        row: list[FusionResult | None] = []
         is_est = src is not None and not isinstance(src, str)
         base: ReplayInputs | None = None
-        for (t0, t1), noise in zip(wins, row_noise, strict=True):
+        for j, ((t0, t1), noise) in enumerate(zip(wins, row_noise, strict=True)):
             if base is None:
                 base = prepare_inputs(log, "gps" if src is None else src, outage=(t0, t1),
                                       rate_hz=None if is_est else rate_hz, closed_loop=closed_loop,
@@ -1400,10 +1451,34 @@ def _replay_windows(
                 # what a log lacks was said once, by the first window's preparation
                 inputs = replace(base, outage=(t0, t1),
                                  noise=FusionNoise() if noise is None else noise)
-            res, _ = _run(inputs, start=checkpoints[t0], stop=t1)
-            row.append(res)
+            plan = _stacked_plan(inputs, checkpoints[t0], t1) if is_est else None
+            if plan is None:
+                res, _ = _run(inputs, start=checkpoints[t0], stop=t1)
+                row.append(res)
+            else:
+                plans.append(plan)
+                slots.append((i, j))
+                row.append(None)
         out.append(row)
-    return out, gps_pass
+        if whole_noises is not None and is_est:
+            wn = whole_noises[i]
+            if base is None:
+                base = prepare_inputs(log, src, outage=None, closed_loop=closed_loop, noise=wn,
+                                      stacklevel=3, **common)  # type: ignore[arg-type]
+            inputs = replace(base, outage=None, noise=FusionNoise() if wn is None else wn)
+            plan = _stacked_plan(inputs, None, None)
+            if plan is None:
+                whole[i], _ = _run(inputs)
+            else:
+                plans.append(plan)
+                slots.append((i, -1))
+    for (i, j), res in zip(slots, _fusion_batch.run(plans), strict=True):
+        if j < 0:
+            whole[i] = res
+        else:
+            out[i][j] = res
+    done = [[r for r in row if r is not None] for row in out]
+    return done, gps_pass, whole
 
 
 def _replay(
