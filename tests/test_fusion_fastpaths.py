@@ -210,8 +210,9 @@ def test_windows_and_whole_flights_run_side_by_side_equal_one_replay_each(flight
                 origin=None, closed_loop=False, whole_noises=whole_noises)
         finally:
             fusion._fusion_batch._run_stack = run
-        # four estimator windows of 2 s, one of 10 s per estimator; three whole flights
-        assert sorted(calls) == [1 * 3, 3, 4 * 3]
+        # four estimator windows of 2 s and one of 10 s per estimator, three whole
+        # flights: one stack
+        assert calls == [3 * 5 + 3]
         for i, src in enumerate(sources):
             for j, win in enumerate(wins):
                 full = fusion.replay(log, "gps" if src is None else src, outage=win,

@@ -98,14 +98,12 @@ def _same_clock(a: ReplayInputs, b: ReplayInputs) -> bool:
 
 
 def run(plans: Sequence[Plan]) -> list[FusionResult]:
-    """Every plan's result, in order; plans with the same span length on the same clock
-    and process model run as one stack."""
+    """Every plan's result, in order; plans on the same clock and process model run as
+    one stack (longest first, the stack shrinking as the shorter ones end)."""
     groups: list[tuple[Plan, list[int]]] = []
     for i, p in enumerate(plans):
-        n, first = p.k_end - p.k_begin, p.k_begin == 0
         for head, members in groups:
-            if (head.k_end - head.k_begin == n and (head.k_begin == 0) == first
-                    and _same_clock(head.inp, p.inp)):
+            if _same_clock(head.inp, p.inp):
                 members.append(i)
                 break
         else:
@@ -118,119 +116,158 @@ def run(plans: Sequence[Plan]) -> list[FusionResult]:
 
 
 def _run_stack(plans: Sequence[Plan]) -> list[FusionResult]:
-    """Runs plans of one span length on one clock side by side (module docstring)."""
+    """Runs plans on one clock side by side (module docstring).
+
+    A whole-flight plan's sample 0 (the barometer alone) is run first; after
+    it every plan is the same sequence per sample (prediction, the estimator's
+    fix: a reset at the first, then position-only updates, the barometer), so
+    plans sorted by their number of such samples run as one stack whose
+    active part is a prefix that shrinks as plans end.
+    """
     from snmnn.fusion import FusionResult, _process_matrices, _solve
 
     head = plans[0].inp
-    w = len(plans)
-    n = plans[0].k_end - plans[0].k_begin
     t, rot, accel, baro = head.t, head.rot, head.accel, head.baro
-    kb = np.array([p.k_begin for p in plans])
     noise0 = head.noise
     qa, qb, qc = noise0.acc_noise**2, noise0.acc_bias_rw**2, noise0.baro_drift**2
     r_baro = noise0.baro**2
-    h0 = np.array([p.inp.noise.net_fix_h for p in plans])
-    hr = np.array([p.inp.noise.net_fix_h_rate for p in plans])
-    v0 = np.array([p.inp.noise.net_fix_v for p in plans])
-    vr = np.array([p.inp.noise.net_fix_v_rate for p in plans])
-    t_anchor = t[np.array([p.net_from for p in plans]) - 1]
-    z_all = np.stack([p.net_z for p in plans])  # (w, samples with a fix, 3)
+    # the stack's order: most samples after sample 0 first
+    first = [p.k_begin == 0 for p in plans]
+    begin = np.array([p.k_begin + f for p, f in zip(plans, first, strict=True)])  # first predicted
+    steps = np.array([p.k_end for p in plans]) - begin
+    order = np.argsort(-steps, kind="stable")
+    w = len(plans)
+    n_max = int(steps.max())
+    sp = [plans[j] for j in order]
+    kb = begin[order]
+    st = steps[order]
+    active = [int(np.count_nonzero(st > i)) for i in range(n_max)]
+    h0 = np.array([p.inp.noise.net_fix_h for p in sp])
+    hr = np.array([p.inp.noise.net_fix_h_rate for p in sp])
+    v0 = np.array([p.inp.noise.net_fix_v for p in sp])
+    vr = np.array([p.inp.noise.net_fix_v_rate for p in sp])
+    t_anchor = t[np.array([p.net_from for p in sp]) - 1]
 
-    x = np.stack([np.array(p.x, dtype=np.float64) for p in plans])
-    P = np.stack([np.array(p.P, dtype=np.float64) for p in plans])
-    state = np.empty((w, n, 10))
-    cov = np.empty((w, n, 10))
-    fused = np.zeros((w, n), dtype=bool)
-    eye3, eye10 = np.eye(3), np.eye(10)
-    F = np.broadcast_to(eye10, (w, 10, 10)).copy()
+    x = np.stack([np.array(p.x, dtype=np.float64) for p in sp])
+    P = np.stack([np.array(p.P, dtype=np.float64) for p in sp])
+    n_out = st + np.array([first[j] for j in order])
+    states = [np.empty((int(n), 10)) for n in n_out]
+    covs = [np.empty((int(n), 10)) for n in n_out]
+    offset = np.array([int(first[j]) for j in order])  # row of the first predicted sample
+    eye3 = np.eye(3)
+    eye_stack = np.broadcast_to(np.eye(10), (w, 10, 10)).copy()
+    F = eye_stack.copy()
     R = np.zeros((w, 3, 3))
-    by_dt: dict[float, tuple[Array, Array]] = {}
-    first = kb[0] == 0  # whole-flight replays: sample 0 has no prediction and no fix
-    for i in range(n):
-        ks = kb + i
-        if not (first and i == 0):
-            # prediction (FusionFilter.predict, lean)
-            dt = t[ks] - t[ks - 1]
-            rk = rot[ks - 1]
-            F[:, 0:3, 3:6] = eye3 * dt[:, None, None]
-            F[:, 0:3, 6:9] = rk * (-0.5 * dt * dt)[:, None, None]
-            F[:, 3:6, 6:9] = rk * (-dt)[:, None, None]
-            bq = []
-            for d in dt.tolist():
-                m = by_dt.get(d)
-                if m is None:
-                    m = by_dt[d] = _process_matrices(d, qa, qb, qc)
-                bq.append(m)
-            B = np.stack([m[0] for m in bq])
-            Q = np.stack([m[1] for m in bq])
-            x = (np.matmul(F, x[:, :, None])[:, :, 0]
-                 + np.matmul(B, accel[ks - 1][:, :, None])[:, :, 0])
-            P = np.matmul(np.matmul(F, P), np.swapaxes(F, 1, 2)) + Q
-            # the estimator's fix (FusionFilter.net_noise, update)
-            tau = np.maximum(0.0, t[ks - 1] - t_anchor)
-            hh = h0 + hr * tau
-            vv = v0 + vr * tau
-            R[:, 0, 0] = R[:, 1, 1] = hh * hh
-            R[:, 2, 2] = vv * vv
-            z = z_all[:, i - 1 if first else i]
-            if i == (1 if first else 0):
-                # a new aiding source: the position restarts from its fix (lag 0)
-                x = x.copy()
-                x[:, :3] = z + 0.0 * x[:, 3:6]
-                P = P.copy()
-                P[:, :3, :] = 0.0
-                P[:, :, :3] = 0.0
-                P[:, :3, :3] = R
-            else:
-                # position-only update, no lag (FusionFilter._position_update)
-                gain = np.swapaxes(_solve(P[:, :3, :3] + R, np.swapaxes(P[:, :, :3], 1, 2)), 1, 2)
-                gain[:, 3:] = 0.0
-                x = x + np.matmul(gain, (z - x[:, :3])[:, :, None])[:, :, 0]
-                i_kh = np.broadcast_to(eye10, (w, 10, 10)).copy()
-                i_kh[:, :, :3] -= gain
-                P = (np.matmul(np.matmul(i_kh, P), np.swapaxes(i_kh, 1, 2))
-                     + np.matmul(np.matmul(gain, R), np.swapaxes(gain, 1, 2)))
-            fused[:, i] = True
-        if baro is not None:
-            # barometer (FusionFilter._baro_update)
-            pht = P[:, :, 2] + P[:, :, 9]
-            s = (pht[:, 2] + pht[:, 9]) + r_baro
-            gain_b = pht * np.divide(1.0, s)[:, None]
-            y = baro[ks] - (x[:, 2] + x[:, 9])
-            x = x + gain_b * y[:, None]
-            i_kh = np.broadcast_to(eye10, (w, 10, 10)).copy()
-            i_kh[:, :, 2] -= gain_b
-            i_kh[:, :, 9] -= gain_b
-            kr = gain_b * r_baro
-            P = (np.matmul(np.matmul(i_kh, P), np.swapaxes(i_kh, 1, 2))
-                 + kr[:, :, None] * gain_b[:, None, :])
-        state[:, i] = x
-        cov[:, i] = np.diagonal(P, axis1=1, axis2=2)
 
-    results = []
-    for j, p in enumerate(plans):
+    def baro_update(x: Array, P: Array, ks: NDArray[np.intp]) -> tuple[Array, Array]:
+        # FusionFilter._baro_update
+        assert baro is not None
+        a = x.shape[0]
+        pht = P[:, :, 2] + P[:, :, 9]
+        s = (pht[:, 2] + pht[:, 9]) + r_baro
+        gain = pht * np.divide(1.0, s)[:, None]
+        y = baro[ks] - (x[:, 2] + x[:, 9])
+        x = x + gain * y[:, None]
+        i_kh = eye_stack[:a].copy()
+        i_kh[:, :, 2] -= gain
+        i_kh[:, :, 9] -= gain
+        kr = gain * r_baro
+        P = (np.matmul(np.matmul(i_kh, P), np.swapaxes(i_kh, 1, 2))
+             + kr[:, :, None] * gain[:, None, :])
+        return x, P
+
+    # sample 0 of the whole-flight plans: no prediction, no fix, the barometer
+    zero = np.flatnonzero([first[j] for j in order])
+    if zero.size:
+        x0, p0 = x[zero], P[zero]
+        if baro is not None:
+            x0, p0 = baro_update(x0, p0, np.zeros(zero.size, dtype=np.intp))
+        x[zero], P[zero] = x0, p0
+        for r, j in enumerate(zero.tolist()):
+            states[j][0] = x0[r]
+            covs[j][0] = np.diagonal(p0[r])
+
+    # the process matrices of every step length met, built once each
+    dts = t[1:] - t[:-1]
+    uniq, inv = np.unique(dts, return_inverse=True)
+    bq = [_process_matrices(d, qa, qb, qc) for d in uniq.tolist()]
+    b_u = np.stack([m[0] for m in bq])
+    q_u = np.stack([m[1] for m in bq])
+    for i in range(n_max):
+        a = active[i]
+        if a < x.shape[0]:
+            x, P = x[:a], P[:a]
+        ks = kb[:a] + i
+        # prediction (FusionFilter.predict, lean)
+        dt = dts[ks - 1]
+        rk = rot[ks - 1]
+        Fa = F[:a]
+        Fa[:, 0:3, 3:6] = eye3 * dt[:, None, None]
+        Fa[:, 0:3, 6:9] = rk * (-0.5 * dt * dt)[:, None, None]
+        Fa[:, 3:6, 6:9] = rk * (-dt)[:, None, None]
+        which = inv[ks - 1]
+        x = (np.matmul(Fa, x[:, :, None])[:, :, 0]
+             + np.matmul(b_u[which], accel[ks - 1][:, :, None])[:, :, 0])
+        P = np.matmul(np.matmul(Fa, P), np.swapaxes(Fa, 1, 2)) + q_u[which]
+        # the estimator's fix (FusionFilter.net_noise, update)
+        tau = np.maximum(0.0, t[ks - 1] - t_anchor[:a])
+        hh = h0[:a] + hr[:a] * tau
+        vv = v0[:a] + vr[:a] * tau
+        Ra = R[:a]
+        Ra[:, 0, 0] = Ra[:, 1, 1] = hh * hh
+        Ra[:, 2, 2] = vv * vv
+        z = np.stack([sp[j].net_z[i] for j in range(a)])
+        if i == 0:
+            # a new aiding source: the position restarts from its fix (lag 0)
+            x = x.copy()
+            x[:, :3] = z + 0.0 * x[:, 3:6]
+            P = P.copy()
+            P[:, :3, :] = 0.0
+            P[:, :, :3] = 0.0
+            P[:, :3, :3] = Ra
+        else:
+            # position-only update, no lag (FusionFilter._position_update)
+            gain = np.swapaxes(_solve(P[:, :3, :3] + Ra, np.swapaxes(P[:, :, :3], 1, 2)), 1, 2)
+            gain[:, 3:] = 0.0
+            x = x + np.matmul(gain, (z - x[:, :3])[:, :, None])[:, :, 0]
+            i_kh = eye_stack[:a].copy()
+            i_kh[:, :, :3] -= gain
+            P = (np.matmul(np.matmul(i_kh, P), np.swapaxes(i_kh, 1, 2))
+                 + np.matmul(np.matmul(gain, Ra), np.swapaxes(gain, 1, 2)))
+        if baro is not None:
+            x, P = baro_update(x, P, ks)
+        d = np.diagonal(P, axis1=1, axis2=2)
+        for j in range(a):
+            states[j][offset[j] + i] = x[j]
+            covs[j][offset[j] + i] = d[j]
+
+    results: list[FusionResult | None] = [None] * w
+    for r, j in enumerate(order.tolist()):
+        p = sp[r]
         inp = p.inp
-        pos = state[j, :, :3]
-        if not np.all(np.isfinite(pos)):
+        state, cov = states[r], covs[r]
+        if not np.all(np.isfinite(state[:, :3])):
             raise FloatingPointError("the EKF diverged (non-finite state)")
+        n = state.shape[0]
+        fused = np.ones(n, dtype=bool)
+        fused[: offset[r]] = False
         sl = slice(p.k_begin, p.k_end)
-        streams = inp.streams + (("fix",) if fused[j].any() else ())
-        results.append(FusionResult(
+        results[j] = FusionResult(
             t=np.array(inp.t[sl], dtype=np.float64),
-            pos=pos.copy(),
-            vel=state[j, :, 3:6].copy(),
-            bias=state[j, :, 6:9].copy(),
-            cov=cov[j, :, :9].copy(),
-            baro_offset=np.column_stack([state[j, :, 9], np.sqrt(cov[j, :, 9])]),
+            pos=state[:, :3].copy(),
+            vel=state[:, 3:6].copy(),
+            bias=state[:, 6:9].copy(),
+            cov=cov[:, :9].copy(),
+            baro_offset=np.column_stack([state[:, 9], np.sqrt(cov[:, 9])]),
             truth=np.array(inp.truth[sl], dtype=np.float64),
             source=inp.source_name,
             outage=inp.outage,
             projection=inp.projection,
             origin=inp.origin,
             noise=inp.noise,
-            streams_used=streams,
+            streams_used=inp.streams + ("fix",),
             warnings=inp.warnings,
-            fix_fused=fused[j].copy(),
+            fix_fused=fused,
             fix_rejected=np.zeros(n, dtype=bool),
-        ))
-    return results
+        )
+    return [r for r in results if r is not None]
