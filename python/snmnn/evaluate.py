@@ -593,14 +593,24 @@ def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator
         for w, j0, j1 in tiles:
             acc[key].windows.append(window_result(fn(j0, j1), y, t, j0, j1, w))
 
+    # each estimator's free-mode predictions, by (j0, j1): its fused replays dead-reckon
+    # the same stretches open loop and take them from here
+    free: dict[str, dict[tuple[int, int], np.ndarray]] = {}
     for name, est in named.items():
         st = est.stepper(log)
         if st.t.shape != t.shape or not np.array_equal(st.truth, y):
             raise ValueError(f"compare: {name} resamples {log.meta.get('source', 'a log')} "
                              "differently from the baselines")
+        made = free[name] = {}
+
+        def free_of(j0: int, j1: int, st: Any = st, made: dict[tuple[int, int], np.ndarray] = made
+                    ) -> np.ndarray:
+            out = made[(j0, j1)] = st.free(j0, j1)
+            return out  # type: ignore[no-any-return]
+
         acc[(name, "teacher")].add(st.warm(n), y[1:])
-        acc[(name, "free")].add(st.free(0), y[1:])
-        add_windows((name, "free"), st.free)
+        acc[(name, "free")].add(free_of(0, n - 1), y[1:])
+        add_windows((name, "free"), free_of)
         if fuse is not None and est.FUSES_IMU:
             # a filter that fuses the IMU itself is its own fused estimate: an outer EKF
             # over its output would fuse the same IMU twice (and be worse than it)
@@ -640,7 +650,8 @@ def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator
                 log, [ws for _, _, ws in sources], outages,
                 [[noises.get(name, {}).get(w) for w, _, _ in tiles] for name, _, _ in sources],
                 rate_hz=rate, projection="wgs84", fix_latency_s=0.0, origin=None,
-                closed_loop=False, whole_noises=whole_noises)
+                closed_loop=False, whole_noises=whole_noises,
+                free=[free.get(name) for name, _, _ in sources])
             # the estimators' whole-flight replays come with their windows (the IMU-only
             # row's is of source None, replayed below)
             wholes = [w if ws is whole_src else None

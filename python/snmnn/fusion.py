@@ -181,7 +181,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from statistics import NormalDist
 from typing import Any, Literal
@@ -1122,17 +1122,21 @@ def _denied(inp: ReplayInputs) -> tuple[NDArray[np.bool_], NDArray[np.bool_], in
     return denied, gps_at, net_from, net_to
 
 
-def _open_loop_fixes(inp: ReplayInputs, net_from: int, net_to: int) -> Array:
+def _open_loop_fixes(inp: ReplayInputs, net_from: int, net_to: int,
+                     known: Mapping[tuple[int, int], Array] | None = None) -> Array:
     """The estimator's fixes at samples net_from..net_to-1 as local metres, open loop.
 
     Its outputs do not depend on the filter: a BaseStepper dead-reckons the whole
     stretch in one call (``free``: the same steps as one at a time) and the
     fixes go through the geodetic round trip in one batch (row by row the same
-    kernel).
+    kernel). ``known``: ``free(j0, j1)`` of this estimator on this log already
+    computed, by (j0, j1).
     """
     stepper = inp.stepper
     assert isinstance(stepper, BaseStepper)
-    ys = np.asarray(stepper.free(net_from - 1, net_to - 1), dtype=np.float64)
+    ys = None if known is None else known.get((net_from - 1, net_to - 1))
+    if ys is None:
+        ys = np.asarray(stepper.free(net_from - 1, net_to - 1), dtype=np.float64)
     shape_ok = ys.shape == (net_to - net_from, 3)
     bad = ~np.all(np.isfinite(ys), axis=1) if shape_ok else np.ones(1, dtype=bool)
     if bad.any():
@@ -1144,8 +1148,9 @@ def _open_loop_fixes(inp: ReplayInputs, net_from: int, net_to: int) -> Array:
     return local_from_fix(fix_from_local(ys, inp.origin), inp.origin, inp.projection)
 
 
-def _stacked_plan(inp: ReplayInputs, start: _Checkpoint | None,
-                  stop: float | None) -> _fusion_batch.Plan | None:
+def _stacked_plan(inp: ReplayInputs, start: _Checkpoint | None, stop: float | None,
+                  known: Mapping[tuple[int, int], Array] | None = None
+                  ) -> _fusion_batch.Plan | None:
     """A plan for :mod:`snmnn._fusion_batch` when this replay is one its stacks run."""
     if inp.stepper is None or inp.closed_loop or not isinstance(inp.stepper, BaseStepper):
         return None
@@ -1156,7 +1161,7 @@ def _stacked_plan(inp: ReplayInputs, start: _Checkpoint | None,
                        inp.baro_c0**2])
     plan = _fusion_batch.plan(inp, start, k_end, net_from, net_to, gps_at, p0)
     if plan is not None:
-        plan.net_z = _open_loop_fixes(inp, net_from, net_to)
+        plan.net_z = _open_loop_fixes(inp, net_from, net_to, known)
     return plan
 
 
@@ -1405,6 +1410,7 @@ def _replay_windows(
     origin: tuple[float, float, float] | None,
     closed_loop: bool,
     whole_noises: Sequence[FusionNoise | None] | None = None,
+    free: Sequence[Mapping[tuple[int, int], Array] | None] | None = None,
 ) -> tuple[list[list[FusionResult]], FusionResult, list[FusionResult | None]]:
     """:func:`replay_windows` with a noise model per source and window (``noises[i][j]``);
     they may differ only in the estimator fix's fields (:data:`_NET_FIELDS`).
@@ -1414,7 +1420,9 @@ def _replay_windows(
     GPS-fused pass does not read the estimator fix's fields); and, with
     ``whole_noises``, for each estimator source i its replay over the whole
     flight (``replay(log, source, noise=whole_noises[i])`` with these
-    options, to the bit; None for the other sources).
+    options, to the bit; None for the other sources). ``free[i]``: estimator
+    source i's free-mode predictions on this log already made, ``(j0, j1) ->
+    stepper.free(j0, j1)``, used instead of running it again.
 
     Each source's inputs are prepared once (its stepper, its streams on the
     filter's clock) and shared by its windows, which differ only in the
@@ -1451,7 +1459,8 @@ def _replay_windows(
                 # what a log lacks was said once, by the first window's preparation
                 inputs = replace(base, outage=(t0, t1),
                                  noise=FusionNoise() if noise is None else noise)
-            plan = _stacked_plan(inputs, checkpoints[t0], t1) if is_est else None
+            known = None if free is None else free[i]
+            plan = _stacked_plan(inputs, checkpoints[t0], t1, known) if is_est else None
             if plan is None:
                 res, _ = _run(inputs, start=checkpoints[t0], stop=t1)
                 row.append(res)
@@ -1466,7 +1475,7 @@ def _replay_windows(
                 base = prepare_inputs(log, src, outage=None, closed_loop=closed_loop, noise=wn,
                                       stacklevel=3, **common)  # type: ignore[arg-type]
             inputs = replace(base, outage=None, noise=FusionNoise() if wn is None else wn)
-            plan = _stacked_plan(inputs, None, None)
+            plan = _stacked_plan(inputs, None, None, None if free is None else free[i])
             if plan is None:
                 whole[i], _ = _run(inputs)
             else:
