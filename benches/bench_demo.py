@@ -89,28 +89,30 @@ def bench(reference: Path, quick: bool, repeats: int) -> bool:
                      if statistics.median(n) > 0 else float("nan"))
         print(f"  {what:<22} {_span(n):>17} {_span(r):>17} {ratio_min:9.2f}x {ratio_med:9.2f}x")
 
+    print("  (stages: the demo's own seconds per stage; the new build draws the figures in a "
+          "worker while it evaluates)")
     line("end to end (wall)", [x["wall"] for x in new], [x["wall"] for x in ref])
     line("CPU, all processes", [x["cpu"] for x in new], [x["cpu"] for x in ref])
     for stage in STAGES:
         line(f"  {stage}", [x["seconds"].get(stage, 0.0) for x in new],
              [x["seconds"].get(stage, 0.0) for x in ref])
-    other_n = [x["wall"] - sum(x["seconds"].values()) for x in new]
-    other_r = [x["wall"] - sum(x["seconds"].values()) for x in ref]
-    line("  start-up, imports, io", other_n, other_r)
     print(f"  same table.csv (bytes): {same_csv}; same results.json rows: {same_rows}; "
           f"same printed table: {same_stdout}")
     return same_csv and same_rows and same_stdout
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reference", default=os.environ.get("SNMNN_REFERENCE"),
                     help="python/ directory of the reference build (default $SNMNN_REFERENCE)")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each build per demo")
     ap.add_argument("--demos", default="quick,full", help="comma-separated: quick, full")
-    args = ap.parse_args()
+    # run by bench.py, the command line holds bench.py's own arguments: leave them
+    args, _ = ap.parse_known_args(argv)
     if not args.reference:
-        ap.error("--reference DIR (or $SNMNN_REFERENCE) is required")
+        print("bench_demo: no reference build (--reference DIR or $SNMNN_REFERENCE); "
+              "nothing to compare against, skipped")
+        return 0
     reference = Path(args.reference).resolve()
     if not (reference / "snmnn" / "__init__.py").is_file():
         ap.error(f"--reference: {reference} has no snmnn package")

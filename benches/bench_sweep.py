@@ -65,12 +65,13 @@ def _span(v: list[float]) -> str:
     return f"{min(v):6.2f} / {statistics.median(v):6.2f} s"
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reference", default=os.environ.get("SNMNN_REFERENCE"),
                     help="python/ directory of the reference build (default $SNMNN_REFERENCE)")
     ap.add_argument("--repeats", type=int, default=3)
-    args = ap.parse_args()
+    # run by bench.py, the command line holds bench.py's own arguments: leave them
+    args, _ = ap.parse_known_args(argv)
     builds = {"new": NEW}
     if args.reference:
         ref = Path(args.reference).resolve()

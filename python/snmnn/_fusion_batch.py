@@ -150,10 +150,13 @@ def _run_stack(plans: Sequence[Plan]) -> list[FusionResult]:
 
     x = np.stack([np.array(p.x, dtype=np.float64) for p in sp])
     P = np.stack([np.array(p.P, dtype=np.float64) for p in sp])
-    n_out = st + np.array([first[j] for j in order])
-    states = [np.empty((int(n), 10)) for n in n_out]
-    covs = [np.empty((int(n), 10)) for n in n_out]
-    offset = np.array([int(first[j]) for j in order])  # row of the first predicted sample
+    # rows 1.. of a plan: its predicted samples; row 0: a whole flight's sample 0
+    states = np.empty((w, n_max + 1, 10))
+    covs = np.empty((w, n_max + 1, 10))
+    offset = np.array([int(first[j]) for j in order])  # the row of sample k_begin
+    z_all = np.zeros((w, n_max, 3))
+    for j, p in enumerate(sp):
+        z_all[j, : p.net_z.shape[0]] = p.net_z
     eye3 = np.eye(3)
     eye_stack = np.broadcast_to(np.eye(10), (w, 10, 10)).copy()
     F = eye_stack.copy()
@@ -183,9 +186,8 @@ def _run_stack(plans: Sequence[Plan]) -> list[FusionResult]:
         if baro is not None:
             x0, p0 = baro_update(x0, p0, np.zeros(zero.size, dtype=np.intp))
         x[zero], P[zero] = x0, p0
-        for r, j in enumerate(zero.tolist()):
-            states[j][0] = x0[r]
-            covs[j][0] = np.diagonal(p0[r])
+        states[zero, 0] = x0
+        covs[zero, 0] = np.diagonal(p0, axis1=1, axis2=2)
 
     # the process matrices of every step length met, built once each
     dts = t[1:] - t[:-1]
@@ -216,7 +218,7 @@ def _run_stack(plans: Sequence[Plan]) -> list[FusionResult]:
         Ra = R[:a]
         Ra[:, 0, 0] = Ra[:, 1, 1] = hh * hh
         Ra[:, 2, 2] = vv * vv
-        z = np.stack([sp[j].net_z[i] for j in range(a)])
+        z = z_all[:a, i]
         if i == 0:
             # a new aiding source: the position restarts from its fix (lag 0)
             x = x.copy()
@@ -236,16 +238,15 @@ def _run_stack(plans: Sequence[Plan]) -> list[FusionResult]:
                  + np.matmul(np.matmul(gain, Ra), np.swapaxes(gain, 1, 2)))
         if baro is not None:
             x, P = baro_update(x, P, ks)
-        d = np.diagonal(P, axis1=1, axis2=2)
-        for j in range(a):
-            states[j][offset[j] + i] = x[j]
-            covs[j][offset[j] + i] = d[j]
+        states[:a, i + 1] = x
+        covs[:a, i + 1] = np.diagonal(P, axis1=1, axis2=2)
 
     results: list[FusionResult | None] = [None] * w
     for r, j in enumerate(order.tolist()):
         p = sp[r]
         inp = p.inp
-        state, cov = states[r], covs[r]
+        rows = slice(1 - offset[r], 1 + int(st[r]))
+        state, cov = states[r, rows], covs[r, rows]
         if not np.all(np.isfinite(state[:, :3])):
             raise FloatingPointError("the EKF diverged (non-finite state)")
         n = state.shape[0]
