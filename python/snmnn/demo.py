@@ -157,11 +157,17 @@ def _figures(sn: Estimator, mnn: Estimator, rec: Any, log: FlightLog, out: Path,
 def _pool(tasks: int) -> Executor | None:
     """Worker processes for the demo's evaluation and figures (None on one core).
 
-    Forked where the platform forks (Linux): the workers start at once with
-    the package already imported. They are started here, before anything
-    else runs in threads of this process.
+    One per task, up to one more than the cores: the tasks are few and uneven
+    (the figures' task waits on imports and file writes), and an extra worker
+    lets the system fill a core that one of them leaves idle. Forked where the
+    platform forks (Linux): the workers start at once with the package
+    already imported. They are started here, before anything else runs in
+    threads of this process.
     """
-    workers = min(tasks, os.cpu_count() or 1)
+    cores = os.cpu_count() or 1
+    if cores < 2:
+        return None
+    workers = min(tasks, cores + 1)
     if workers < 2:
         return None
     ctx = mp.get_context("fork") if sys.platform.startswith("linux") else None
