@@ -141,6 +141,12 @@ Behaviour worth knowing:
   100 Hz, ~1.0 s at 500 Hz; CPU time, GPS source; a 51 s Crazyflie log at
   506 Hz in 0.9 s). Use ``rate_hz`` to run
   slower than the log: the IMU is averaged over each step, not sampled.
+  An estimator's replay runs filterpy's arithmetic without filterpy's
+  per-call bookkeeping (the same bits; the GPS and IMU-only replays, the
+  reference baseline, stay filterpy's), and open loop its fixes are made in
+  one batch; :func:`replay_windows` runs the windows of open-loop estimators
+  in the default fused mode side by side (:mod:`snmnn._fusion_batch`, the
+  same bits per window).
 
 Differences from PX4 EKF2 (the filter the paper replays through, PX4-ECL):
 
