@@ -91,7 +91,7 @@ def _same_clock(a: ReplayInputs, b: ReplayInputs) -> bool:
         return False
     return (np.array_equal(a.t, b.t) and np.array_equal(a.rot, b.rot)
             and np.array_equal(a.accel, b.accel)
-            and (a.baro is None or np.array_equal(a.baro, b.baro))
+            and (a.baro is None or (b.baro is not None and np.array_equal(a.baro, b.baro)))
             and a.noise.baro == b.noise.baro and a.noise.acc_noise == b.noise.acc_noise
             and a.noise.acc_bias_rw == b.noise.acc_bias_rw
             and a.noise.baro_drift == b.noise.baro_drift)

@@ -203,7 +203,7 @@ try:  # numpy's solve kernel, which np.linalg.solve calls after checking its arg
     def _solve(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
         return _umath_linalg.solve(a, b, signature="dd->d")  # type: ignore[no-any-return]
 except ImportError:  # pragma: no cover - another numpy layout
-    _solve = np.linalg.solve
+    _solve = np.linalg.solve  # type: ignore[assignment]
 
 from snmnn import _fusion_batch, geodesy
 from snmnn.contract import BaseEstimator, BaseStepper, Stepper
