@@ -244,3 +244,22 @@ def test_position_update_without_lag_is_the_general_one_to_the_bit() -> None:
         np.testing.assert_array_equal(out[0][0], out[1][0])
         np.testing.assert_array_equal(out[0][1], out[1][1])
         assert not np.array_equal(out[0][0], x)  # the fix moved the position
+
+
+def test_nested_gps_denied_windows_are_cut_from_one_replay(flights) -> None:
+    """Windows from one start are run once (the longest) and cut: each equals its own
+    replay, every field, and the longer ones really go on."""
+    _, log = flights
+    wins = [(3.0, 5.0), (3.0, 13.0), (13.0, 15.0), (13.0, 19.0), (5.0, 7.0)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        got = fusion.replay_windows(log, ["gps", None], wins, rate_hz=50.0,
+                                    noise=FusionNoise(baro=0.3))
+        for i, src in enumerate(["gps", None]):
+            for j, win in enumerate(wins):
+                alone = fusion.replay_windows(log, [src], [win], rate_hz=50.0,
+                                              noise=FusionNoise(baro=0.3))[0][0]
+                _same(got[i][j], alone)
+                assert got[i][j].outage == win
+    assert got[0][1].t.shape[0] == 500 and got[0][0].t.shape[0] == 100
+    np.testing.assert_array_equal(got[0][1].pos[:100], got[0][0].pos)

@@ -1455,6 +1455,7 @@ def _replay_windows(
         row: list[FusionResult | None] = []
         is_est = src is not None and not isinstance(src, str)
         base: ReplayInputs | None = None
+        ran: dict[tuple[float, float], FusionResult] = {}
         for j, ((t0, t1), noise) in enumerate(zip(wins, row_noise, strict=True)):
             if base is None:
                 base = prepare_inputs(log, "gps" if src is None else src, outage=(t0, t1),
@@ -1467,7 +1468,15 @@ def _replay_windows(
                                  noise=FusionNoise() if noise is None else noise)
             known = None if free is None else free[i]
             plan = _stacked_plan(inputs, checkpoints[t0], t1, known) if is_est else None
-            if plan is None:
+            if plan is None and not is_est:
+                # a window without the estimator's fix is the start of every longer window
+                # from the same start: run the longest once, cut the others from it
+                longest = max(b for a, b in wins if a == t0)
+                if (t0, longest) not in ran:
+                    ran[(t0, longest)], _ = _run(replace(inputs, outage=(t0, longest)),
+                                                 start=checkpoints[t0], stop=longest)
+                row.append(_prefix(ran[(t0, longest)], t1, inputs.noise))
+            elif plan is None:
                 res, _ = _run(inputs, start=checkpoints[t0], stop=t1)
                 row.append(res)
             else:
@@ -1494,6 +1503,21 @@ def _replay_windows(
             out[i][j] = res
     done = [[r for r in row if r is not None] for row in out]
     return done, gps_pass, whole
+
+
+def _prefix(res: FusionResult, t1: float, noise: FusionNoise) -> FusionResult:
+    """A GPS-denied replay cut after the last sample at or before ``t1``: the replay of
+    the outage (t0, t1) from the same start, stopped there (the same samples, the same
+    bits: the filter has seen nothing later)."""
+    assert res.outage is not None
+    c = int(np.searchsorted(res.t, t1, side="right"))
+    fused = res.fix_fused[:c].copy()
+    streams = tuple(s for s in res.streams_used if s != "fix") + (("fix",) if fused.any() else ())
+    return replace(res, t=res.t[:c].copy(), pos=res.pos[:c].copy(), vel=res.vel[:c].copy(),
+                   bias=res.bias[:c].copy(), cov=res.cov[:c].copy(),
+                   baro_offset=res.baro_offset[:c].copy(), truth=res.truth[:c].copy(),
+                   outage=(res.outage[0], float(t1)), noise=noise, streams_used=streams,
+                   fix_fused=fused, fix_rejected=res.fix_rejected[:c].copy())
 
 
 def _replay(
