@@ -726,7 +726,8 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
         progress: progress bars (training epochs, test flights).
         executor: a :class:`concurrent.futures.Executor` the test flights are
             evaluated on, one task per flight (a process pool runs them in
-            parallel: the EKF replays are Python and hold the GIL); None
+            parallel: the EKF replays are Python and hold the GIL), and the
+            accuracy calibrations, one task per estimator and window length; None
             evaluates them one after another here. The table is the same to
             the bit either way (each flight's sums are added in flight order).
             With a process pool the estimators, the flights and ``fusion`` are
@@ -782,9 +783,18 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
         from snmnn.fusion import FusionNoise
         from snmnn.live.accuracy import calibrate_accuracy
 
-        for name, e in named.items():
-            accuracy[name] = {w: calibrate_accuracy(e, train, window_s=w, every_s=max(1.0, w / 2))
-                              for w in windows}
+        if isinstance(executor, Executor):
+            # one task per estimator and window length, on the flights' executor
+            calibrating = {(name, w): executor.submit(calibrate_accuracy, e, train, window_s=w,
+                                                      every_s=max(1.0, w / 2))
+                           for name, e in named.items() for w in windows}
+            for name in named:
+                accuracy[name] = {w: calibrating[(name, w)].result() for w in windows}
+        else:
+            for name, e in named.items():
+                accuracy[name] = {w: calibrate_accuracy(e, train, window_s=w,
+                                                        every_s=max(1.0, w / 2)) for w in windows}
+        for name in named:
             noises[name] = {w: FusionNoise().with_accuracy(a) for w, a in accuracy[name].items()}
 
     imu_row = imu_row_name(test)
