@@ -1,4 +1,4 @@
-"""``snmnn demo --quick`` and ``snmnn demo`` end to end, this checkout against a reference build.
+"""``snmnn demo --quick``, ``snmnn demo`` and the README's ``compare``, this checkout against a reference build.
 
 Each run is a fresh ``snmnn demo`` process (interpreter start, imports,
 simulation, training, evaluation, figures), run from a scratch directory
@@ -11,7 +11,9 @@ its worker processes (user + system: less sensitive than the wall time to
 what else the machine runs), the per-stage seconds the demo
 itself records (``results.json``), and whether the two builds wrote the same
 table: ``table.csv`` byte for byte, the rows of ``results.json`` (every
-float at full precision) and the table printed on stdout.
+float at full precision) and the table printed on stdout. ``quickstart``
+times the README's ``compare`` example (in a fresh process; its own seconds,
+the process's wall and CPU) and compares its table as CSV.
 
 Usage::
 
@@ -63,6 +65,56 @@ def run_demo(python_dir: Path, quick: bool, out: Path, scratch: Path) -> dict[st
             "csv": (out / "table.csv").read_bytes(), "stdout": table}
 
 
+#: the README's quick start of ``compare`` (printing its table, then the seconds it took)
+QUICKSTART = """
+import time, snmnn
+logs = [snmnn.simulate(p, 30, seed=i)
+        for i, p in enumerate(["random", "random", "square", "circle", "random"])]
+train, test = snmnn.split_flights(logs, ratio=(3, 2), seed=0)
+tic = time.perf_counter()
+table = snmnn.evaluate.compare(train, test, estimators={"recommended": snmnn.recommended()},
+                               windows=(2, 10), epochs=5)
+took = time.perf_counter() - tic
+print(table.to_csv())
+print(took)
+"""
+
+
+def run_quickstart(python_dir: Path, scratch: Path) -> dict[str, Any]:
+    """The README's ``compare`` quick start in a fresh process: its table and seconds."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(python_dir)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    tic = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-W", "ignore", "-c", QUICKSTART], cwd=scratch,
+                          env=env, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - tic
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        raise SystemExit(f"quick start failed under {python_dir}:\n{proc.stderr[-3000:]}")
+    *table, took = proc.stdout.strip().splitlines()
+    return {"wall": wall, "compare": float(took), "table": table,
+            "cpu": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)}
+
+
+def bench_quickstart(reference: Path, repeats: int) -> bool:
+    runs: dict[str, list[dict[str, Any]]] = {"reference": [], "new": []}
+    with tempfile.TemporaryDirectory(prefix="bench_quickstart_") as tmp:
+        for _ in range(repeats):
+            for label, where in (("reference", reference), ("new", NEW)):
+                runs[label].append(run_quickstart(where, Path(tmp)))
+    ref, new = runs["reference"], runs["new"]
+    same = all(r["table"] == ref[0]["table"] for r in ref + new)
+    print(f"\nREADME quick start, compare (recommended, windows 2 and 10 s): {repeats} runs of "
+          "each build, alternating; seconds min / median")
+    for what, key in (("compare", "compare"), ("process, wall", "wall"), ("process, CPU", "cpu")):
+        n, r = [x[key] for x in new], [x[key] for x in ref]
+        print(f"  {what:<22} {_span(n):>17} {_span(r):>17} {min(r) / min(n):9.2f}x "
+              f"{statistics.median(r) / statistics.median(n):9.2f}x")
+    print(f"  same table (CSV, full precision): {same}")
+    return same
+
+
 def _span(values: list[float]) -> str:
     return f"{min(values):7.2f} / {statistics.median(values):7.2f}"
 
@@ -106,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference", default=os.environ.get("SNMNN_REFERENCE"),
                     help="python/ directory of the reference build (default $SNMNN_REFERENCE)")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each build per demo")
-    ap.add_argument("--demos", default="quick,full", help="comma-separated: quick, full")
+    ap.add_argument("--demos", default="quick,full,quickstart",
+                    help="comma-separated: quick, full, quickstart (the README's compare)")
     # run by bench.py, the command line holds bench.py's own arguments: leave them
     args, _ = ap.parse_known_args(argv)
     if not args.reference:
@@ -118,14 +171,15 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--reference: {reference} has no snmnn package")
     demos = [d.strip() for d in args.demos.split(",") if d.strip()]
     for d in demos:
-        if d not in ("quick", "full"):
-            ap.error(f"--demos: unknown demo {d!r} (quick, full)")
+        if d not in ("quick", "full", "quickstart"):
+            ap.error(f"--demos: unknown demo {d!r} (quick, full, quickstart)")
     if args.repeats < 1:
         ap.error("--repeats: at least 1")
     print(f"new: {NEW}\nreference: {reference}\n{os.cpu_count()} cores")
     ok = True
     for d in demos:
-        ok &= bench(reference, d == "quick", args.repeats)
+        ok &= (bench_quickstart(reference, args.repeats) if d == "quickstart"
+               else bench(reference, d == "quick", args.repeats))
     return 0 if ok else 1
 
 
