@@ -184,11 +184,20 @@ def test_the_windows_gps_pass_is_the_gps_replay(flights, estimators) -> None:
         _same(gps_pass, fusion.replay(log, "gps", rate_hz=50.0))
 
 
-def test_windows_and_whole_flights_run_side_by_side_equal_one_replay_each(flights,
-                                                                         estimators) -> None:
+def _no_baro(log: snmnn.FlightLog) -> snmnn.FlightLog:
+    keep = ("t", "rpm", "pos", "quat", "acc", "gyro", "gps_lla", "vel")
+    return snmnn.FlightLog(**{k: getattr(log, k) for k in keep}, origin=log.origin,
+                           omega_max=log.omega_max, meta=dict(log.meta))
+
+
+@pytest.mark.parametrize("baro", [True, False], ids=["baro", "no-baro"])
+def test_windows_and_whole_flights_run_side_by_side_equal_one_replay_each(flights, estimators,
+                                                                         baro: bool) -> None:
     """The stacked runs (several estimators, windows of two lengths, whole flights, each
     with its own noise) give each replay's bits, and the stacks are really used."""
     _, log = flights
+    if not baro:
+        log = _no_baro(log)
     wins = [(3.0, 5.0), (5.0, 7.0), (7.0, 9.0), (3.0, 13.0), (13.0, 15.0)]
     sources = [estimators[1], estimators[2], None, estimators[0]]
     noises = [[FusionNoise(net_fix_h=0.2 + 0.1 * i, net_fix_h_rate=0.05 * j) for j in range(len(wins))]
