@@ -65,3 +65,18 @@ def test_demo_in_worker_processes_writes_the_serial_files(tmp_path) -> None:
             assert a.files[name].read_bytes() == b.files[name].read_bytes(), name
     assert a.comparison.records() == b.comparison.records()
     assert set(b.seconds) == {"simulate", "train", "evaluate", "figures"}
+
+
+def test_calibrations_at_once_equal_one_by_one(setup) -> None:
+    from snmnn.live.accuracy import calibrate_accuracies, calibrate_accuracy
+
+    train, test, ests = setup
+    every = {2.0: 1.0, 10.0: 5.0, 4.0: 0.5}
+    flights = train + test
+    for est in ests.values():
+        got = calibrate_accuracies(est, flights, every)
+        assert list(got) == list(every)
+        for w, e in every.items():
+            assert got[w] == calibrate_accuracy(est, flights, window_s=w, every_s=e)
+    with pytest.raises(ValueError, match="no flight is longer than one 60.0 s window"):
+        calibrate_accuracies(ests["SN-MNN"], flights, {2.0: 1.0, 60.0: 30.0})

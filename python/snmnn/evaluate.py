@@ -727,7 +727,7 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
         executor: a :class:`concurrent.futures.Executor` the test flights are
             evaluated on, one task per flight (a process pool runs them in
             parallel: the EKF replays are Python and hold the GIL), and the
-            accuracy calibrations, one task per estimator and window length; None
+            accuracy calibrations, one task per estimator; None
             evaluates them one after another here. The table is the same to
             the bit either way (each flight's sums are added in flight order).
             With a process pool the estimators, the flights and ``fusion`` are
@@ -781,19 +781,18 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
     noises: dict[str, dict[float, Any]] = {}
     if fuse is not None and fuse is _default_fusion() and train:
         from snmnn.fusion import FusionNoise
-        from snmnn.live.accuracy import calibrate_accuracy
+        from snmnn.live.accuracy import calibrate_accuracies
 
+        every = {w: max(1.0, w / 2) for w in windows}
         if isinstance(executor, Executor):
-            # one task per estimator and window length, on the flights' executor
-            calibrating = {(name, w): executor.submit(calibrate_accuracy, e, train, window_s=w,
-                                                      every_s=max(1.0, w / 2))
-                           for name, e in named.items() for w in windows}
+            # one task per estimator, on the flights' executor
+            calibrating = {name: executor.submit(calibrate_accuracies, e, train, every)
+                           for name, e in named.items()}
             for name in named:
-                accuracy[name] = {w: calibrating[(name, w)].result() for w in windows}
+                accuracy[name] = calibrating[name].result()
         else:
             for name, e in named.items():
-                accuracy[name] = {w: calibrate_accuracy(e, train, window_s=w,
-                                                        every_s=max(1.0, w / 2)) for w in windows}
+                accuracy[name] = calibrate_accuracies(e, train, every)
         for name in named:
             noises[name] = {w: FusionNoise().with_accuracy(a) for w, a in accuracy[name].items()}
 

@@ -18,7 +18,7 @@ fixes after ``max_outage_s``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from snmnn.contract import BaseEstimator
     from snmnn.logs import FlightLog
 
-__all__ = ["AccuracyModel", "calibrate_accuracy"]
+__all__ = ["AccuracyModel", "calibrate_accuracies", "calibrate_accuracy"]
 
 
 @dataclass(frozen=True)
@@ -131,3 +131,75 @@ def calibrate_accuracy(estimator: BaseEstimator, logs: Sequence[FlightLog], *, w
                          v0=v0, v_rate=_quantile_slope(tau, ev, v0, quantile),
                          source=f"calibrated: q{quantile:g} of {len(taus)} outages of {window_s:g} s "
                                 f"on {len(logs)} flight(s)")
+
+
+def calibrate_accuracies(estimator: BaseEstimator, logs: Sequence[FlightLog],
+                         windows: Mapping[float, float], *,
+                         quantile: float = 0.95) -> dict[float, AccuracyModel]:
+    """:func:`calibrate_accuracy` for several outage lengths at once, with the same results.
+
+    One stepper and one teacher-forced run per flight serve every length, and
+    the outages that start at the same sample are dead-reckoned once, as long
+    as the longest of them (a shorter one is the start of it: the same steps).
+
+    Args:
+        estimator: a fitted estimator.
+        logs: flights the estimator was not trained on (FlightLogs).
+        windows: window_s -> every_s (the outage length and the spacing of
+            the outage starts, s).
+        quantile: the error quantile the envelope bounds (0.5 < q < 1).
+
+    Returns:
+        window_s -> the :class:`AccuracyModel` ``calibrate_accuracy(estimator,
+        logs, window_s=window_s, every_s=every_s, quantile=quantile)`` fits.
+
+    Raises:
+        ValueError: for the first length no flight is long enough for, or a bad quantile.
+    """
+    if not (0.5 < quantile < 1.0):
+        raise ValueError(f"quantile: must be in (0.5, 1), got {quantile!r}")
+    lengths = list(windows)
+    parts: dict[float, tuple[list[np.ndarray], ...]] = {
+        w: ([], [], [], [], []) for w in lengths}  # teach_h, teach_v, taus, err_h, err_v
+    rate = estimator.rate_hz
+    for log in logs:
+        st = estimator.stepper(log)
+        n = len(st)
+        size = {w: round(w * rate) for w in lengths}
+        fits = [w for w in lengths if n >= size[w] + 3]
+        if not fits:
+            continue
+        starts = {w: range(1, n - size[w] - 1, max(1, round(windows[w] * rate))) for w in fits}
+        longest: dict[int, int] = {}
+        for w in fits:
+            for j0 in starts[w]:
+                longest[j0] = max(longest.get(j0, 0), size[w])
+        runs = {j0: st.free(j0, j0 + m) for j0, m in sorted(longest.items())}
+        pos = st.warm(n)
+        d = pos - st.truth[1:]
+        th, tv = np.hypot(d[:, 0], d[:, 1]), np.abs(d[:, 2])
+        for w in fits:
+            teach_h, teach_v, taus, err_h, err_v = parts[w]
+            teach_h.append(th)
+            teach_v.append(tv)
+            m = size[w]
+            for j0 in starts[w]:
+                d = runs[j0][:m] - st.truth[j0 + 1: j0 + m + 1]
+                # the first free sample is still fed the true position (tau = 0)
+                taus.append(np.arange(m) / rate)
+                err_h.append(np.hypot(d[:, 0], d[:, 1]))
+                err_v.append(np.abs(d[:, 2]))
+    out = {}
+    for w in lengths:
+        teach_h, teach_v, taus, err_h, err_v = parts[w]
+        if not taus:
+            raise ValueError(f"calibrate_accuracy: no flight is longer than one {w} s window")
+        th, tv = np.concatenate(teach_h), np.concatenate(teach_v)
+        tau, eh, ev = np.concatenate(taus), np.concatenate(err_h), np.concatenate(err_v)
+        h0 = max(float(np.quantile(th, quantile)), 1e-3)
+        v0 = max(float(np.quantile(tv, quantile)), 1e-3)
+        out[w] = AccuracyModel(h0=h0, h_rate=_quantile_slope(tau, eh, h0, quantile),
+                               v0=v0, v_rate=_quantile_slope(tau, ev, v0, quantile),
+                               source=f"calibrated: q{quantile:g} of {len(taus)} outages of {w:g} s "
+                                      f"on {len(logs)} flight(s)")
+    return out
