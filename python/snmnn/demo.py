@@ -161,8 +161,7 @@ def _pool(tasks: int) -> Executor | None:
     (the figures' task waits on imports and file writes), and an extra worker
     lets the system fill a core that one of them leaves idle. Forked where the
     platform forks (Linux): the workers start at once with the package
-    already imported. They are started here, before anything else runs in
-    threads of this process.
+    already imported, and run nothing but the tasks they are sent.
     """
     cores = os.cpu_count() or 1
     if cores < 2:
@@ -188,8 +187,9 @@ def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
         config: what to fly and train.
         progress: tqdm bars.
         figures: write the PNG figures.
-        parallel: evaluate the test flights (one per task) and draw the figures
-            in worker processes, as many as there are cores (the same table and
+        parallel: evaluate the test flights (one per task, and the accuracy
+            calibrations, one per estimator) and draw the figures in worker
+            processes, up to one more than there are cores (the same table and
             figures as one after another; on one core, or with False, they run
             here in turn). ``seconds`` then holds each stage's own time: the
             figures' overlaps the evaluation's.
