@@ -47,9 +47,10 @@ def test_compare_on_an_executor_equals_the_serial_table(setup) -> None:
 
 def test_compare_refuses_a_non_executor(setup) -> None:
     train, test, ests = setup
-    with pytest.raises(TypeError, match="executor"):
-        compare(train, test, estimators=ests, windows=(2.0,), fusion=False,
-                executor="processes")  # type: ignore[arg-type]
+    for fusion in (False, None):
+        with pytest.raises(TypeError, match="executor: expected a concurrent.futures.Executor"):
+            compare(train, test, estimators=ests, windows=(2.0,), fusion=fusion,
+                    executor="processes")  # type: ignore[arg-type]
 
 
 def test_demo_in_worker_processes_writes_the_serial_files(tmp_path) -> None:

@@ -741,6 +741,9 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
     train, test = list(train), list(test)
     if not test:
         raise ValueError("compare: need at least one test flight, got none")
+    if executor is not None and not isinstance(executor, Executor):
+        raise TypeError(f"executor: expected a concurrent.futures.Executor or None, got "
+                        f"{type(executor).__name__}")
     windows = tuple(float(w) for w in windows)
     if estimators is None:
         ests = [Estimator(gamma=g, **estimator_options) for g in gammas]
@@ -784,7 +787,7 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
         from snmnn.live.accuracy import calibrate_accuracies
 
         every = {w: max(1.0, w / 2) for w in windows}
-        if isinstance(executor, Executor):
+        if executor is not None:
             # one task per estimator, on the flights' executor
             calibrating = {name: executor.submit(calibrate_accuracies, e, train, every)
                            for name, e in named.items()}
@@ -816,12 +819,9 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
     parts: Iterable[dict[tuple[str, str], _Acc]]
     if executor is None:
         parts = (_flight_rows(log, *args) for log in test)
-    elif isinstance(executor, Executor):
+    else:
         futures = [executor.submit(_flight_rows, log, *args) for log in test]
         parts = (f.result() for f in futures)
-    else:
-        raise TypeError(f"executor: expected a concurrent.futures.Executor or None, got "
-                        f"{type(executor).__name__}")
     if progress:
         from tqdm.auto import tqdm
 
