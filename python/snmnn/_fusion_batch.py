@@ -7,18 +7,19 @@ filter) and the default fused mode (no fix latency, no innovation gates, a
 position-only update of the estimator's fix, a position reset when the fix
 changes source), every such replay is the same sequence of operations: a
 prediction per sample, the reset to the estimator's first fix, then a
-position-only update per sample and a barometer update. Replays with the
-same number of samples on the same clock are therefore run together, as
-stacks of states and covariances: each numpy call then does the work of
-every replay of the stack, where the one-replay loop pays Python's and
-numpy's per-call cost for each.
+position-only update per sample and a barometer update. The replays on one
+clock therefore run together, as a stack of states and covariances, longest
+first, the stack shrinking to its first rows as the shorter ones end: each
+numpy call then does the work of every replay still running, where the
+one-replay loop pays Python's and numpy's per-call cost for each.
 
 The arithmetic is the lean filter's (:class:`snmnn.fusion.FusionFilter`
 with ``lean=True``: filterpy's operations in filterpy's order), operation
-for operation: numpy's stacked ``matmul`` calls the same BLAS kernel per
-matrix as ``dot`` does for one, the stacked solve the same LAPACK kernel, and
-the elementwise steps are the same IEEE operations, so every replay gives
-the bits it gives alone (tested against the one-replay loop).
+for operation: numpy's stacked ``matmul`` calls the BLAS kernel once per
+matrix as ``dot`` does for one matrix, the stacked solve the same LAPACK
+kernel, and the elementwise steps are the same IEEE operations, so every
+replay gives the bits it gives alone (tested against the one-replay loop,
+and the tables of ``compare`` against the build before this module).
 """
 
 from __future__ import annotations
