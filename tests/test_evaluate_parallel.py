@@ -81,3 +81,17 @@ def test_calibrations_at_once_equal_one_by_one(setup) -> None:
             assert got[w] == calibrate_accuracy(est, flights, window_s=w, every_s=e)
     with pytest.raises(ValueError, match="no flight is longer than one 60.0 s window"):
         calibrate_accuracies(ests["SN-MNN"], flights, {2.0: 1.0, 60.0: 30.0})
+
+
+def test_demo_without_worker_processes_runs_here(tmp_path, monkeypatch) -> None:
+    from snmnn import demo
+
+    def refused(*args, **kwargs):  # type: ignore[no-untyped-def]
+        raise OSError("no processes in this sandbox")
+
+    monkeypatch.setattr(demo, "ProcessPoolExecutor", refused)
+    cfg = DemoConfig(patterns=("random", "random", "square", "circle", "random"), duration_s=16.0,
+                     epochs=1, hidden=(4,), windows=(2.0,))
+    with pytest.warns(UserWarning, match="no worker processes"):
+        res = run_demo(tmp_path, config=cfg, progress=False)
+    assert res.files["table.csv"].is_file() and res.files["error"].is_file()

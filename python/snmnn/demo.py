@@ -18,7 +18,8 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor
+import warnings
+from concurrent.futures import BrokenExecutor, Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -170,9 +171,18 @@ def _pool(tasks: int) -> Executor | None:
     if workers < 2:
         return None
     ctx = mp.get_context("fork") if sys.platform.startswith("linux") else None
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    for f in [pool.submit(os.getpid) for _ in range(workers)]:
-        f.result()
+    pool = None
+    try:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        for f in [pool.submit(os.getpid) for _ in range(workers)]:
+            f.result()
+    except (OSError, NotImplementedError, BrokenExecutor) as exc:
+        # no worker processes here (a sandbox, a platform without them): one after another
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
+        warnings.warn(f"demo: no worker processes ({exc}); evaluating in this process",
+                      stacklevel=3)
+        return None
     return pool
 
 
