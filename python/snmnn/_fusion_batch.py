@@ -196,29 +196,36 @@ def _run_stack(plans: Sequence[Plan]) -> list[FusionResult]:
     bq = [_process_matrices(d, qa, qb, qc) for d in uniq.tolist()]
     b_u = np.stack([m[0] for m in bq])
     q_u = np.stack([m[1] for m in bq])
+    # every sample's scalars at once, (plans, samples), elementwise as the loop has them
+    # (the samples past a plan's end are clipped and never read)
+    kk = np.minimum(kb[:, None] + np.arange(n_max), t.shape[0] - 1)
+    dt_all = dts[kk - 1]
+    f_pb = -0.5 * dt_all * dt_all
+    f_vb = -dt_all
+    which_all = inv[kk - 1]
+    tau = np.maximum(0.0, t[kk - 1] - t_anchor[:, None])
+    hh = h0[:, None] + hr[:, None] * tau
+    vv = v0[:, None] + vr[:, None] * tau
+    r_h, r_v = hh * hh, vv * vv
     for i in range(n_max):
         a = active[i]
         if a < x.shape[0]:
             x, P = x[:a], P[:a]
-        ks = kb[:a] + i
+        ks = kk[:a, i]
         # prediction (FusionFilter.predict, lean)
-        dt = dts[ks - 1]
         rk = rot[ks - 1]
         Fa = F[:a]
-        Fa[:, 0:3, 3:6] = eye3 * dt[:, None, None]
-        Fa[:, 0:3, 6:9] = rk * (-0.5 * dt * dt)[:, None, None]
-        Fa[:, 3:6, 6:9] = rk * (-dt)[:, None, None]
-        which = inv[ks - 1]
+        Fa[:, 0:3, 3:6] = eye3 * dt_all[:a, i, None, None]
+        Fa[:, 0:3, 6:9] = rk * f_pb[:a, i, None, None]
+        Fa[:, 3:6, 6:9] = rk * f_vb[:a, i, None, None]
+        which = which_all[:a, i]
         x = (np.matmul(Fa, x[:, :, None])[:, :, 0]
              + np.matmul(b_u[which], accel[ks - 1][:, :, None])[:, :, 0])
         P = np.matmul(np.matmul(Fa, P), np.swapaxes(Fa, 1, 2)) + q_u[which]
         # the estimator's fix (FusionFilter.net_noise, update)
-        tau = np.maximum(0.0, t[ks - 1] - t_anchor[:a])
-        hh = h0[:a] + hr[:a] * tau
-        vv = v0[:a] + vr[:a] * tau
         Ra = R[:a]
-        Ra[:, 0, 0] = Ra[:, 1, 1] = hh * hh
-        Ra[:, 2, 2] = vv * vv
+        Ra[:, 0, 0] = Ra[:, 1, 1] = r_h[:a, i]
+        Ra[:, 2, 2] = r_v[:a, i]
         z = z_all[:a, i]
         if i == 0:
             # a new aiding source: the position restarts from its fix (lag 0)
