@@ -158,16 +158,17 @@ def _figures(sn: Estimator, mnn: Estimator, rec: Any, log: FlightLog, out: Path,
 def _pool(tasks: int) -> Executor | None:
     """Worker processes for the demo's evaluation and figures (None on one core).
 
-    One per task, up to one more than the cores: the tasks are few and uneven
-    (the figures' task waits on imports and file writes), and an extra worker
-    lets the system fill a core that one of them leaves idle. Forked where the
-    platform forks (Linux): the workers start at once with the package
-    already imported, and run nothing but the tasks they are sent.
+    One per task, up to one per core: the figures' task (matplotlib's import,
+    then the drawing) is the longest single task, so it gets a core of its
+    own and the evaluation's tasks share the others (with more workers than
+    cores they would slow it down). Forked where the platform forks (Linux):
+    the workers start at once with the package already imported, and run
+    nothing but the tasks they are sent.
     """
     cores = os.cpu_count() or 1
     if cores < 2:
         return None
-    workers = min(tasks, cores + 1)
+    workers = min(tasks, cores)
     if workers < 2:
         return None
     ctx = mp.get_context("fork") if sys.platform.startswith("linux") else None
@@ -199,7 +200,7 @@ def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
         figures: write the PNG figures.
         parallel: evaluate the test flights (one per task, and the accuracy
             calibrations, one per estimator) and draw the figures in worker
-            processes, up to one more than there are cores (the same table and
+            processes, up to one per core (the same table and
             figures as one after another; on one core, or with False, they run
             here in turn). ``seconds`` then holds each stage's own time: the
             figures' overlaps the evaluation's.
