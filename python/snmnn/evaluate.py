@@ -40,6 +40,7 @@ import math
 import os
 import textwrap
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -321,6 +322,12 @@ class _Acc:
         self.sq += np.sum((p - y) ** 2, axis=0)
         self.n += p.shape[0]
 
+    def merge(self, other: _Acc) -> None:
+        """Adds another accumulator's figures (one flight's) to this one's."""
+        self.sq += other.sq
+        self.n += other.n
+        self.windows.extend(other.windows)
+
     def row(self, name: str, mode: str, windows: Sequence[float], with_windows: bool) -> Row:
         if self.n:
             ax = np.sqrt(self.sq / self.n)
@@ -561,6 +568,16 @@ def _name_estimators(estimators: Mapping[str, BaseEstimator] | Sequence[BaseEsti
     return named
 
 
+def _flight_rows(log: FlightLog, rate: float, named: dict[str, BaseEstimator], physics: Physics | None,
+                 windows: tuple[float, ...], warmup_s: float, fuse: FusionFn | None,
+                 keys: Sequence[tuple[str, str]], noises: Mapping[str, Any],
+                 imu_row: str) -> dict[tuple[str, str], _Acc]:
+    """One test flight's errors, one accumulator per row (a task of :func:`compare`'s executor)."""
+    acc = {k: _Acc() for k in keys}
+    _evaluate_flight(log, rate, named, physics, windows, warmup_s, fuse, acc, noises, imu_row)
+    return acc
+
+
 def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator], physics: Physics | None,
                      windows: tuple[float, ...], warmup_s: float, fuse: FusionFn | None,
                      acc: dict[tuple[str, str], _Acc], noises: Mapping[str, Any],
@@ -576,14 +593,24 @@ def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator
         for w, j0, j1 in tiles:
             acc[key].windows.append(window_result(fn(j0, j1), y, t, j0, j1, w))
 
+    # each estimator's free-mode predictions, by (j0, j1): its fused replays dead-reckon
+    # the same stretches open loop and take them from here
+    free: dict[str, dict[tuple[int, int], np.ndarray]] = {}
     for name, est in named.items():
         st = est.stepper(log)
         if st.t.shape != t.shape or not np.array_equal(st.truth, y):
             raise ValueError(f"compare: {name} resamples {log.meta.get('source', 'a log')} "
                              "differently from the baselines")
+        made = free[name] = {}
+
+        def free_of(j0: int, j1: int, st: Any = st, made: dict[tuple[int, int], np.ndarray] = made
+                    ) -> np.ndarray:
+            out = made[(j0, j1)] = st.free(j0, j1)
+            return out  # type: ignore[no-any-return]
+
         acc[(name, "teacher")].add(st.warm(n), y[1:])
-        acc[(name, "free")].add(st.free(0), y[1:])
-        add_windows((name, "free"), st.free)
+        acc[(name, "free")].add(free_of(0, n - 1), y[1:])
+        add_windows((name, "free"), free_of)
         if fuse is not None and est.FUSES_IMU:
             # a filter that fuses the IMU itself is its own fused estimate: an outer EKF
             # over its output would fuse the same IMU twice (and be worse than it)
@@ -610,27 +637,43 @@ def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator
         outages = [(float(t[j0]), float(t[j1])) for _, j0, j1 in tiles]
         from snmnn import fusion as _fusion
 
+        gps_pass = None
         if fuse is _fusion.replay and tiles:
             # one GPS-fused pass, then every window from its own start, with the fix's
-            # noise calibrated on outages of the window's length
-            per_window = _fusion._replay_windows(
+            # noise calibrated on outages of the window's length; the pass is also the
+            # "EKF GPS (no outage)" row (the same replay, run once)
+            whole_noises = []
+            for name, _, _ in sources:
+                by_length = noises.get(name, {})
+                whole_noises.append(by_length.get(max(by_length)) if by_length else None)
+            per_window, gps_pass, wholes = _fusion._replay_windows(
                 log, [ws for _, _, ws in sources], outages,
                 [[noises.get(name, {}).get(w) for w, _, _ in tiles] for name, _, _ in sources],
                 rate_hz=rate, projection="wgs84", fix_latency_s=0.0, origin=None,
-                closed_loop=False)
+                closed_loop=False, whole_noises=whole_noises,
+                free=[free.get(name) for name, _, _ in sources])
+            # the estimators' whole-flight replays come with their windows (the IMU-only
+            # row's is of source None, replayed below)
+            wholes = [w if ws is whole_src else None
+                      for w, (_, whole_src, ws) in zip(wholes, sources, strict=True)]
         else:
             per_window = [[fuse(log, ws, outage=o) for o in outages] for _, _, ws in sources]
-        for (name, whole_src, _), results in zip(sources, per_window, strict=True):
+            wholes = [None] * len(sources)
+        for (name, whole_src, _), results, pre in zip(sources, per_window, wholes, strict=True):
             by_length = noises.get(name, {})
             whole_noise = by_length.get(max(by_length)) if by_length else None
-            whole = _on_clock(fuse(log, whole_src, outage=None,
-                                   **_replay_kw(fuse, whole_src, rate, whole_noise)), t)
+            if pre is None:
+                pre = fuse(log, whole_src, outage=None,
+                           **_replay_kw(fuse, whole_src, rate, whole_noise))
+            whole = _on_clock(pre, t)
             acc[(name, "fused")].add(whole[1:], y[1:])
             for (w, j0, j1), r in zip(tiles, results):
                 track = _on_clock(r, t)
                 acc[(name, "fused")].windows.append(
                     window_result(track[j0 + 1 : j1 + 1], y, t, j0, j1, w))
-        gps = _on_clock(fuse(log, "gps", outage=None, **_replay_kw(fuse, "gps", rate, None)), t)
+        if gps_pass is None:
+            gps_pass = fuse(log, "gps", outage=None, **_replay_kw(fuse, "gps", rate, None))
+        gps = _on_clock(gps_pass, t)
         key = ("EKF GPS (no outage)", "fused")
         acc[key].add(gps[1:], y[1:])
         def gps_window(j0: int, j1: int, g: np.ndarray = gps) -> np.ndarray:
@@ -644,7 +687,8 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
             estimators: Mapping[str, BaseEstimator] | Sequence[BaseEstimator] | None = None,
             windows: Sequence[float] = DEFAULT_WINDOWS, epochs: int = 50,
             fusion: FusionFn | bool | None = None, warmup_s: float = WARMUP_S,
-            progress: bool = False, **estimator_options: Any) -> Comparison:
+            progress: bool = False, executor: Executor | None = None,
+            **estimator_options: Any) -> Comparison:
     """Trains (if needed) and evaluates estimators against the baselines on test flights.
 
     Args:
@@ -680,6 +724,14 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
             uncalibrated defaults of :class:`~snmnn.fusion.FusionNoise`.
         warmup_s: seconds before each flight's first window.
         progress: progress bars (training epochs, test flights).
+        executor: a :class:`concurrent.futures.Executor` the test flights are
+            evaluated on, one task per flight (a process pool runs them in
+            parallel: the EKF replays are Python and hold the GIL), and the
+            accuracy calibrations, one task per estimator; None
+            evaluates them one after another here. The table is the same to
+            the bit either way (each flight's sums are added in flight order).
+            With a process pool the estimators, the flights and ``fusion`` are
+            pickled to the workers.
         **estimator_options: passed to :class:`Estimator` for the estimators
             trained here (hidden, features, target, rate_hz, lr, seed, ...).
 
@@ -689,6 +741,9 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
     train, test = list(train), list(test)
     if not test:
         raise ValueError("compare: need at least one test flight, got none")
+    if executor is not None and not isinstance(executor, Executor):
+        raise TypeError(f"executor: expected a concurrent.futures.Executor or None, got "
+                        f"{type(executor).__name__}")
     windows = tuple(float(w) for w in windows)
     if estimators is None:
         ests = [Estimator(gamma=g, **estimator_options) for g in gammas]
@@ -729,11 +784,19 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
     noises: dict[str, dict[float, Any]] = {}
     if fuse is not None and fuse is _default_fusion() and train:
         from snmnn.fusion import FusionNoise
-        from snmnn.live.accuracy import calibrate_accuracy
+        from snmnn.live.accuracy import calibrate_accuracies
 
-        for name, e in named.items():
-            accuracy[name] = {w: calibrate_accuracy(e, train, window_s=w, every_s=max(1.0, w / 2))
-                              for w in windows}
+        every = {w: max(1.0, w / 2) for w in windows}
+        if executor is not None:
+            # one task per estimator, on the flights' executor
+            calibrating = {name: executor.submit(calibrate_accuracies, e, train, every)
+                           for name, e in named.items()}
+            for name in named:
+                accuracy[name] = calibrating[name].result()
+        else:
+            for name, e in named.items():
+                accuracy[name] = calibrate_accuracies(e, train, every)
+        for name in named:
             noises[name] = {w: FusionNoise().with_accuracy(a) for w, a in accuracy[name].items()}
 
     imu_row = imu_row_name(test)
@@ -752,13 +815,21 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
         keys += [(imu_row, "fused"), ("EKF GPS (no outage)", "fused")]
     acc = {k: _Acc() for k in keys}
 
-    flights: Iterable[Any] = test
+    args = (rate, named, physics, windows, warmup_s, fuse, keys, noises, imu_row)
+    parts: Iterable[dict[tuple[str, str], _Acc]]
+    if executor is None:
+        parts = (_flight_rows(log, *args) for log in test)
+    else:
+        futures = [executor.submit(_flight_rows, log, *args) for log in test]
+        parts = (f.result() for f in futures)
     if progress:
         from tqdm.auto import tqdm
 
-        flights = tqdm(test, desc="evaluating", unit="flight")
-    for log in flights:
-        _evaluate_flight(log, rate, named, physics, windows, warmup_s, fuse, acc, noises, imu_row)
+        parts = tqdm(parts, total=len(test), desc="evaluating", unit="flight")
+    for part in parts:
+        # flight by flight, in order: the same sums as accumulating in place
+        for k, a in acc.items():
+            a.merge(part[k])
 
     rows = [acc[k].row(k[0], k[1], windows, with_windows=k[1] != "teacher") for k in keys]
     return Comparison(rows=rows, windows=windows, n_test_flights=len(test), rate_hz=rate,

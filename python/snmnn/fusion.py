@@ -141,6 +141,12 @@ Behaviour worth knowing:
   100 Hz, ~1.0 s at 500 Hz; CPU time, GPS source; a 51 s Crazyflie log at
   506 Hz in 0.9 s). Use ``rate_hz`` to run
   slower than the log: the IMU is averaged over each step, not sampled.
+  An estimator's replay runs filterpy's arithmetic without filterpy's
+  per-call bookkeeping (the same bits; the GPS and IMU-only replays, the
+  reference baseline, stay filterpy's), and open loop its fixes are made in
+  one batch; :func:`replay_windows` runs the windows of open-loop estimators
+  in the default fused mode side by side (:mod:`snmnn._fusion_batch`, the
+  same bits per window).
 
 Differences from PX4 EKF2 (the filter the paper replays through, PX4-ECL):
 
@@ -181,7 +187,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from statistics import NormalDist
 from typing import Any, Literal
@@ -189,9 +195,18 @@ from typing import Any, Literal
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
+from scipy.linalg import inv as _inv
 
-from snmnn import geodesy
-from snmnn.contract import BaseEstimator, Stepper
+try:  # numpy's solve kernel, which np.linalg.solve calls after checking its arguments
+    from numpy.linalg import _umath_linalg
+
+    def _solve(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+        return _umath_linalg.solve(a, b, signature="dd->d")  # type: ignore[no-any-return]
+except ImportError:  # pragma: no cover - another numpy layout
+    _solve = np.linalg.solve  # type: ignore[assignment]
+
+from snmnn import _fusion_batch, geodesy
+from snmnn.contract import BaseEstimator, BaseStepper, Stepper
 from snmnn.features import rotation_matrices
 from snmnn.live.accuracy import AccuracyModel
 from snmnn.logs import FlightLog
@@ -778,6 +793,12 @@ class FusionFilter:
         baro_c0: initial standard deviation of the baro offset, m.
         fix_latency_s: a fix measured at t_j is fused at the first step t_k >=
             t_j + fix_latency_s, moved back by constant velocity.
+        lean: propagate and update with this class's own copy of filterpy's
+            ``predict``/``update`` arithmetic (the same numpy operations in the
+            same order, so the same bits, tested) without filterpy's per-call
+            bookkeeping (prior/posterior copies, the measurement's deepcopy):
+            the estimators' fused filters use it; the GPS and IMU-only rows,
+            the filterpy reference, do not.
 
     Attributes:
         ekf: the filterpy ``ExtendedKalmanFilter`` (``x``, ``P``).
@@ -788,8 +809,10 @@ class FusionFilter:
     """
 
     def __init__(self, noise: FusionNoise, x0: Array, baro_c0: float,
-                 fix_latency_s: float = 0.0) -> None:
+                 fix_latency_s: float = 0.0, *, lean: bool = False) -> None:
         self.noise = noise
+        self.lean = bool(lean)
+        self._eye10 = np.eye(10)
         ekf = ExtendedKalmanFilter(dim_x=10, dim_z=3)
         ekf.x = np.array(x0, dtype=np.float64)
         ekf.P = np.diag(
@@ -804,6 +827,9 @@ class FusionFilter:
         self._qa, self._qb = noise.acc_noise**2, noise.acc_bias_rw**2
         self._qc = noise.baro_drift**2
         self._last_dt = -1.0
+        # B and Q of each step length met (a uniform clock has a handful, differing in
+        # their last bits), built once each
+        self._by_dt: dict[float, tuple[Array, Array]] = {}
         self._f_pb = self._F[0:3, 6:9]
         self._f_vb = self._F[3:6, 6:9]
 
@@ -866,17 +892,59 @@ class FusionFilter:
         np.multiply(rot, -0.5 * dt * dt, out=self._f_pb)
         np.multiply(rot, -dt, out=self._f_vb)
         if dt != self._last_dt:
-            eye3, qa, F, B, Q = self._eye3, self._qa, self._F, self._B, self._Q
+            eye3, F = self._eye3, self._F
             F[0:3, 3:6] = eye3 * dt
-            B[0:3] = eye3 * (0.5 * dt * dt)
-            B[3:6] = eye3 * dt
-            Q[0:3, 0:3] = eye3 * (qa * dt**3 / 3)
-            Q[0:3, 3:6] = Q[3:6, 0:3] = eye3 * (qa * dt**2 / 2)
-            Q[3:6, 3:6] = eye3 * (qa * dt)
-            Q[6:9, 6:9] = eye3 * (self._qb * dt)
-            Q[9, 9] = self._qc * dt
+            bq = self._by_dt.get(dt)
+            if bq is None:
+                bq = self._by_dt[dt] = _process_matrices(dt, self._qa, self._qb, self._qc)
+            self._B, self._Q = bq
+            self.ekf.B, self.ekf.Q = bq
             self._last_dt = dt
-        self.ekf.predict(u=accel)
+        if self.lean:
+            # filterpy's ExtendedKalmanFilter.predict, operation for operation
+            ekf = self.ekf
+            F = self._F
+            ekf.x = np.dot(F, ekf.x) + np.dot(self._B, accel)
+            ekf.P = np.dot(F, ekf.P).dot(F.T) + self._Q
+        else:
+            self.ekf.predict(u=accel)
+
+    def _ekf_update(self, z: Array, h: Array, r: Array) -> None:
+        """filterpy's ``ExtendedKalmanFilter.update(z, HJacobian, Hx, R=r)`` with the
+        Jacobian ``h`` and ``Hx(x) = h @ x``, its arithmetic written out (the same
+        operations in the same order) without its bookkeeping (the lean filter)."""
+        ekf = self.ekf
+        P = ekf.P
+        if h is self._h_baro:
+            self._baro_update(z, r)
+            return
+        pht = np.dot(P, h.T)
+        s = np.dot(h, pht) + r
+        # scipy's inverse (LU, then getri) of a 1 x 1 matrix is exactly 1 / s
+        si = np.divide(1.0, s) if s.shape == (1, 1) else _inv(s)
+        gain = pht.dot(si)
+        hx = h @ ekf.x
+        ekf.x = ekf.x + np.dot(gain, np.subtract(z, hx))
+        i_kh = self._eye10 - np.dot(gain, h)
+        ekf.P = np.dot(i_kh, P).dot(i_kh.T) + np.dot(gain, r).dot(gain.T)
+
+    def _baro_update(self, z: Array, r: Array) -> None:
+        """:meth:`_ekf_update` for the barometer (``H`` picks ``p_z + c``) with the products
+        by H's zeros and ones, and its two-term sums, done directly: each is exact (a
+        product by 0 or 1, or one rounded sum of two terms, in any order), so the
+        bits are filterpy's; the dense products stay as filterpy computes them."""
+        ekf = self.ekf
+        P = ekf.P
+        x = ekf.x
+        pht = (P[:, 2] + P[:, 9]).reshape(10, 1)  # P H^T
+        s = (pht[2] + pht[9]).reshape(1, 1) + r  # H P H^T + R
+        gain = pht * np.divide(1.0, s)[0, 0]
+        y = np.subtract(z, x[2] + x[9])
+        ekf.x = x + gain[:, 0] * y[0]
+        i_kh = self._eye10.copy()
+        i_kh[:, 2] -= gain[:, 0]
+        i_kh[:, 9] -= gain[:, 0]
+        ekf.P = np.dot(i_kh, P).dot(i_kh.T) + np.dot(gain, r).dot(gain.T)
 
     def net_noise(self, tau_s: float) -> Array:
         """(3, 3) noise of the estimator's fix after ``tau_s`` s of dead reckoning, m^2."""
@@ -949,23 +1017,31 @@ class FusionFilter:
                 rejected = True
                 continue
             if src == "net" and noise.net_fix_position_only:
-                self._position_update(z, r_fix)
+                self._position_update(z, r_fix, lag == 0.0)
             elif use_baro:
                 self._h_both[:3] = self._h_fix
                 self._r_both[:3, :3] = r_fix
                 self._z_both[:3] = z
                 self._z_both[3] = self._baro_z[0]
-                self.ekf.update(self._z_both, self._hj_both, self._hx_both, R=self._r_both)
+                if self.lean:
+                    self._ekf_update(self._z_both, self._h_both, self._r_both)
+                else:
+                    self.ekf.update(self._z_both, self._hj_both, self._hx_both, R=self._r_both)
                 use_baro = False
+            elif self.lean:
+                self._ekf_update(z, self._h_fix, r_fix)
             else:
                 self.ekf.update(z, self._hj_fix, self._hx_fix, R=r_fix)
             self.aiding = src
             fused = True
         if use_baro:
-            self.ekf.update(self._baro_z, self._hj_baro, self._hx_baro, R=self._r_baro)
+            if self.lean:
+                self._ekf_update(self._baro_z, self._h_baro, self._r_baro)
+            else:
+                self.ekf.update(self._baro_z, self._hj_baro, self._hx_baro, R=self._r_baro)
         return fused, rejected
 
-    def _position_update(self, z: Array, r: Array) -> None:
+    def _position_update(self, z: Array, r: Array, no_lag: bool = False) -> None:
         """A fix that corrects the position only (Schmidt's consider-state update).
 
         The Kalman gain's rows of velocity, bias and baro offset are zeroed and
@@ -973,9 +1049,25 @@ class FusionFilter:
         the fix's errors are correlated over the outage, so it must not teach
         the filter a velocity. filterpy's update has no such option, so this
         one is written out (as filterpy writes its own).
+
+        ``no_lag``: the fix is fused when measured, so ``H = [I, 0, 0]``; the
+        products by H's zeros and ones are then taken directly (each exact: the
+        same bits) and the linear solve calls numpy's kernel without its
+        wrapper's checks (the same kernel: the same bits).
         """
         h = self._h_fix
         P = self.ekf.P
+        if no_lag:
+            x = self.ekf.x
+            pht = P[:, :3]
+            gain = _solve(P[:3, :3] + r, pht.T).T
+            gain[3:] = 0.0
+            x = x + gain @ (z - x[:3])
+            i_kh = self._eye10.copy()
+            i_kh[:, :3] -= gain
+            self.ekf.x = x
+            self.ekf.P = i_kh @ P @ i_kh.T + gain @ r @ gain.T
+            return
         pht = P @ h.T
         gain = np.linalg.solve(h @ pht + r, pht.T).T
         gain[3:] = 0.0
@@ -998,7 +1090,85 @@ class FusionFilter:
         self._last_lag = math.nan
 
 
+def _process_matrices(dt: float, qa: float, qb: float, qc: float) -> tuple[Array, Array]:
+    """(10, 3) B and (10, 10) Q of one step of ``dt`` seconds (``qa``, ``qb``, ``qc``: the
+    squared accelerometer noise density, bias random walk and baro drift)."""
+    eye3 = np.eye(3)
+    B = np.zeros((10, 3))
+    Q = np.zeros((10, 10))
+    B[0:3] = eye3 * (0.5 * dt * dt)
+    B[3:6] = eye3 * dt
+    Q[0:3, 0:3] = eye3 * (qa * dt**3 / 3)
+    Q[0:3, 3:6] = Q[3:6, 0:3] = eye3 * (qa * dt**2 / 2)
+    Q[3:6, 3:6] = eye3 * (qa * dt)
+    Q[6:9, 6:9] = eye3 * (qb * dt)
+    Q[9, 9] = qc * dt
+    return B, Q
+
+
 # --------------------------------------------------------------- 3. the loop
+
+
+def _denied(inp: ReplayInputs) -> tuple[NDArray[np.bool_], NDArray[np.bool_], int, int]:
+    """(denied, gps_at, net_from, net_to): the samples without the real fix, those
+    with a real fix to fuse, and the samples net_from..net_to-1 the estimator is
+    stepped over (m, 0 without an estimator or an outage)."""
+    t, m = inp.t, inp.t.shape[0]
+    win = inp.outage
+    if win is None:
+        denied = np.ones(m, dtype=bool) if inp.stepper is not None else np.zeros(m, dtype=bool)
+    else:
+        denied = (t > win[0]) & (t <= win[1])
+    gps_at = np.zeros(m, dtype=bool) if inp.fix_new is None else inp.fix_new & ~denied
+    net_from, net_to = m, 0
+    if inp.stepper is not None:
+        idx = np.flatnonzero(denied[1:]) + 1
+        if idx.size:
+            net_from, net_to = int(idx[0]), int(idx[-1]) + 1
+    return denied, gps_at, net_from, net_to
+
+
+def _open_loop_fixes(inp: ReplayInputs, net_from: int, net_to: int,
+                     known: Mapping[tuple[int, int], Array] | None = None) -> Array:
+    """The estimator's fixes at samples net_from..net_to-1 as local metres, open loop.
+
+    Its outputs do not depend on the filter: a BaseStepper dead-reckons the whole
+    stretch in one call (``free``: the same steps as one at a time) and the
+    fixes go through the geodetic round trip in one batch (row by row the same
+    kernel). ``known``: ``free(j0, j1)`` of this estimator on this log already
+    computed, by (j0, j1).
+    """
+    stepper = inp.stepper
+    assert isinstance(stepper, BaseStepper)
+    ys = None if known is None else known.get((net_from - 1, net_to - 1))
+    if ys is None:
+        ys = np.asarray(stepper.free(net_from - 1, net_to - 1), dtype=np.float64)
+    shape_ok = ys.shape == (net_to - net_from, 3)
+    bad = ~np.all(np.isfinite(ys), axis=1) if shape_ok else np.ones(1, dtype=bool)
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"source: {inp.source_name}'s stepper returned {ys[j] if shape_ok else ys!r} at "
+            f"sample {net_from + j}; expected a finite (3,) ENU position"
+        )
+    return local_from_fix(fix_from_local(ys, inp.origin), inp.origin, inp.projection)
+
+
+def _stacked_plan(inp: ReplayInputs, start: _Checkpoint | None, stop: float | None,
+                  known: Mapping[tuple[int, int], Array] | None = None
+                  ) -> _fusion_batch.Plan | None:
+    """A plan for :mod:`snmnn._fusion_batch` when this replay is one its stacks run."""
+    if inp.stepper is None or inp.closed_loop or not isinstance(inp.stepper, BaseStepper):
+        return None
+    _, gps_at, net_from, net_to = _denied(inp)
+    k_end = inp.t.shape[0] if stop is None else int(np.searchsorted(inp.t, stop, side="right"))
+    noise = inp.noise
+    p0 = np.diag(np.r_[np.repeat([noise.pos0**2, noise.vel0**2, noise.bias0**2], 3),
+                       inp.baro_c0**2])
+    plan = _fusion_batch.plan(inp, start, k_end, net_from, net_to, gps_at, p0)
+    if plan is not None:
+        plan.net_z = _open_loop_fixes(inp, net_from, net_to, known)
+    return plan
 
 
 def _run(
@@ -1016,7 +1186,9 @@ def _run(
     """
     t, truth, stepper = inp.t, inp.truth, inp.stepper
     m = t.shape[0]
-    filt = FusionFilter(inp.noise, inp.x0, inp.baro_c0, inp.fix_latency_s)
+    # an estimator's fused filter is ours: filterpy's arithmetic without its bookkeeping
+    filt = FusionFilter(inp.noise, inp.x0, inp.baro_c0, inp.fix_latency_s,
+                        lean=stepper is not None)
     state = np.empty((m, 10))
     pos = state[:, :3]
     cov = np.empty((m, 10))
@@ -1024,16 +1196,13 @@ def _run(
     rejected = np.zeros(m, dtype=bool)
     # where a fix is measured: the network's window, the real fix outside it
     win = inp.outage
-    if win is None:
-        denied = np.ones(m, dtype=bool) if stepper is not None else np.zeros(m, dtype=bool)
-    else:
-        denied = (t > win[0]) & (t <= win[1])
-    gps_at = np.zeros(m, dtype=bool) if inp.fix_new is None else inp.fix_new & ~denied
-    net_from, net_to = m, 0  # the samples the network is stepped over
-    if stepper is not None:
-        idx = np.flatnonzero(denied[1:]) + 1
-        if idx.size:
-            net_from, net_to = int(idx[0]), int(idx[-1]) + 1
+    _, gps_at, net_from, net_to = _denied(inp)
+    origin, projection, closed_loop = inp.origin, inp.projection, inp.closed_loop
+    net_z: Array | None = None
+    if stepper is not None and net_from < net_to:
+        if not closed_loop and isinstance(stepper, BaseStepper):
+            net_z = _open_loop_fixes(inp, net_from, net_to)
+        else:
             # teacher-forced warm-up over 1 .. net_from-1 (its outputs are not fused);
             # batched where the stepper has it (every BaseStepper does)
             warm = getattr(stepper, "warm", None)
@@ -1045,7 +1214,6 @@ def _run(
                     stepper.step(j, truth[j - 1].copy())
     tl = t.tolist()
     rot, accel, baro, fix = inp.rot, inp.accel, inp.baro, inp.fix
-    origin, projection, closed_loop = inp.origin, inp.projection, inp.closed_loop
     own: Array | None = None  # the estimator's last output
 
     k_begin = 0
@@ -1070,7 +1238,10 @@ def _run(
             # the estimator's fix measured at this sample: its previous position is
             # the true one at the outage start, then its own last output (closed
             # loop: the filter's last posterior)
-            if stepper is not None and net_from <= k < net_to:
+            if net_z is not None and net_from <= k < net_to:
+                filt.queue(tk, net_z[k - net_from],
+                           filt.net_noise(tl[k - 1] - tl[net_from - 1]), "net")
+            elif stepper is not None and net_from <= k < net_to:
                 if closed_loop:
                     prev = (start.x[:3].copy() if start is not None and k == k_begin
                             else pos[k - 1].copy())
@@ -1222,9 +1393,10 @@ def replay_windows(
         t0 < t <= t1.
     """
     wins = [_check_window(w, "windows") for w in windows]
-    return _replay_windows(log, sources, wins, [[noise] * len(wins) for _ in sources],
-                           rate_hz=rate_hz, projection=projection, fix_latency_s=fix_latency_s,
-                           origin=origin, closed_loop=closed_loop)
+    out, _, _ = _replay_windows(log, sources, wins, [[noise] * len(wins) for _ in sources],
+                             rate_hz=rate_hz, projection=projection, fix_latency_s=fix_latency_s,
+                             origin=origin, closed_loop=closed_loop)
+    return out
 
 
 #: FusionNoise fields that only the estimator's fix uses (a GPS-fused pass ignores them)
@@ -1243,9 +1415,25 @@ def _replay_windows(
     fix_latency_s: float,
     origin: tuple[float, float, float] | None,
     closed_loop: bool,
-) -> list[list[FusionResult]]:
+    whole_noises: Sequence[FusionNoise | None] | None = None,
+    free: Sequence[Mapping[tuple[int, int], Array] | None] | None = None,
+) -> tuple[list[list[FusionResult]], FusionResult, list[FusionResult | None]]:
     """:func:`replay_windows` with a noise model per source and window (``noises[i][j]``);
-    they may differ only in the estimator fix's fields (:data:`_NET_FIELDS`)."""
+    they may differ only in the estimator fix's fields (:data:`_NET_FIELDS`).
+
+    Also returns the GPS-fused pass the windows start from: it is
+    ``replay(log, "gps", rate_hz=rate_hz)`` with these options, to the bit (a
+    GPS-fused pass does not read the estimator fix's fields); and, with
+    ``whole_noises``, for each estimator source i its replay over the whole
+    flight (``replay(log, source, noise=whole_noises[i])`` with these
+    options, to the bit; None for the other sources). ``free[i]``: estimator
+    source i's free-mode predictions on this log already made, ``(j0, j1) ->
+    stepper.free(j0, j1)``, used instead of running it again.
+
+    Each source's inputs are prepared once (its stepper, its streams on the
+    filter's clock) and shared by its windows, which differ only in the
+    outage and the estimator fix's noise.
+    """
     flat = [FusionNoise() if n is None else n for row in noises for n in row]
     pass_noise = flat[0] if flat else FusionNoise()
     for n in flat:
@@ -1255,24 +1443,81 @@ def _replay_windows(
             raise ValueError("noise: the windows' noise models may differ only in the "
                              f"estimator fix's fields {_NET_FIELDS}")
     common = {"projection": projection, "fix_latency_s": fix_latency_s, "origin": origin}
-    _, checkpoints = _replay(log, "gps", rate_hz=rate_hz, checkpoints=[w[0] for w in wins],
-                             noise=pass_noise, **common)  # type: ignore[arg-type]
-    out: list[list[FusionResult]] = []
-    for src, row_noise in zip(sources, noises, strict=True):
-        row = []
-        for i, ((t0, t1), noise) in enumerate(zip(wins, row_noise, strict=True)):
-            is_est = src is not None and not isinstance(src, str)
-            with warnings.catch_warnings():
-                # what a log lacks was said by the first pass; say it once
-                if i > 0:
-                    warnings.simplefilter("ignore")
-                res, _ = _replay(log, "gps" if src is None else src, outage=(t0, t1),
-                                 rate_hz=None if is_est else rate_hz, start=checkpoints[t0],
-                                 stop=t1, closed_loop=closed_loop, noise=noise,
-                                 **common)  # type: ignore[arg-type]
-            row.append(res)
+    gps_pass, checkpoints = _replay(log, "gps", rate_hz=rate_hz, checkpoints=[w[0] for w in wins],
+                                    noise=pass_noise, **common)  # type: ignore[arg-type]
+    out: list[list[FusionResult | None]] = []
+    whole: list[FusionResult | None] = [None] * len(sources)
+    # open-loop estimator replays of the default fused mode run side by side (stacks of
+    # equal length, :mod:`snmnn._fusion_batch`); the others one by one
+    plans: list[_fusion_batch.Plan] = []
+    slots: list[tuple[int, int]] = []  # (source, window; -1: the whole flight) of each plan
+    for i, (src, row_noise) in enumerate(zip(sources, noises, strict=True)):
+        row: list[FusionResult | None] = []
+        is_est = src is not None and not isinstance(src, str)
+        base: ReplayInputs | None = None
+        ran: dict[tuple[float, float], FusionResult] = {}
+        for j, ((t0, t1), noise) in enumerate(zip(wins, row_noise, strict=True)):
+            if base is None:
+                base = prepare_inputs(log, "gps" if src is None else src, outage=(t0, t1),
+                                      rate_hz=None if is_est else rate_hz, closed_loop=closed_loop,
+                                      noise=noise, stacklevel=3, **common)  # type: ignore[arg-type]
+                inputs = base
+            else:
+                # what a log lacks was said once, by the first window's preparation
+                inputs = replace(base, outage=(t0, t1),
+                                 noise=FusionNoise() if noise is None else noise)
+            known = None if free is None else free[i]
+            plan = _stacked_plan(inputs, checkpoints[t0], t1, known) if is_est else None
+            if plan is None and not is_est:
+                # a window without the estimator's fix is the start of every longer window
+                # from the same start: run the longest once, cut the others from it
+                longest = max(b for a, b in wins if a == t0)
+                if (t0, longest) not in ran:
+                    ran[(t0, longest)], _ = _run(replace(inputs, outage=(t0, longest)),
+                                                 start=checkpoints[t0], stop=longest)
+                row.append(_prefix(ran[(t0, longest)], t1, inputs.noise))
+            elif plan is None:
+                res, _ = _run(inputs, start=checkpoints[t0], stop=t1)
+                row.append(res)
+            else:
+                plans.append(plan)
+                slots.append((i, j))
+                row.append(None)
         out.append(row)
-    return out
+        if whole_noises is not None and is_est:
+            wn = whole_noises[i]
+            if base is None:
+                base = prepare_inputs(log, src, outage=None, closed_loop=closed_loop, noise=wn,
+                                      stacklevel=3, **common)  # type: ignore[arg-type]
+            inputs = replace(base, outage=None, noise=FusionNoise() if wn is None else wn)
+            plan = _stacked_plan(inputs, None, None, None if free is None else free[i])
+            if plan is None:
+                whole[i], _ = _run(inputs)
+            else:
+                plans.append(plan)
+                slots.append((i, -1))
+    for (i, j), res in zip(slots, _fusion_batch.run(plans), strict=True):
+        if j < 0:
+            whole[i] = res
+        else:
+            out[i][j] = res
+    done = [[r for r in row if r is not None] for row in out]
+    return done, gps_pass, whole
+
+
+def _prefix(res: FusionResult, t1: float, noise: FusionNoise) -> FusionResult:
+    """A GPS-denied replay cut after the last sample at or before ``t1``: the replay of
+    the outage (t0, t1) from the same start, stopped there (the same samples, the same
+    bits: the filter has seen nothing later)."""
+    assert res.outage is not None
+    c = int(np.searchsorted(res.t, t1, side="right"))
+    fused = res.fix_fused[:c].copy()
+    streams = tuple(s for s in res.streams_used if s != "fix") + (("fix",) if fused.any() else ())
+    return replace(res, t=res.t[:c].copy(), pos=res.pos[:c].copy(), vel=res.vel[:c].copy(),
+                   bias=res.bias[:c].copy(), cov=res.cov[:c].copy(),
+                   baro_offset=res.baro_offset[:c].copy(), truth=res.truth[:c].copy(),
+                   outage=(res.outage[0], float(t1)), noise=noise, streams_used=streams,
+                   fix_fused=fused, fix_rejected=res.fix_rejected[:c].copy())
 
 
 def _replay(
