@@ -65,7 +65,11 @@ def test_simulate_train_evaluate_info_sweep(tmp_path):
     rec = tmp_path / "rec.snmnn"
     res = run("train", *logs[:2], "-o", str(rec), "--no-progress")  # the recommended estimator
     assert res.returncode == 0, res.stderr
-    assert "recommended estimator" in res.stdout and "c = " in res.stdout
+    assert "recommended estimator, the odometry filter" in res.stdout
+    phys = tmp_path / "phys.snmnn"
+    res = run("train", *logs[:2], "-o", str(phys), "--estimator", "physics", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    assert "residual-offset adaptation" in res.stdout and "c = " in res.stdout
     res = run("evaluate", str(rec), logs[2], "--windows", "2", "--no-fusion", "--out",
               str(tmp_path / "ev_rec"), "--no-progress")
     assert res.returncode == 0, res.stderr
@@ -141,7 +145,8 @@ def test_help_shows_defaults_and_describes_every_argument():
 
 @pytest.mark.parametrize(("estimator", "option", "value"), [
     ("recommended", "--epochs", "5"), ("recommended", "--gamma", "2"),
-    ("recommended", "--hidden", "8"), ("hybrid", "--hidden", "8"), ("hybrid", "--lr", "0.01")])
+    ("recommended", "--hidden", "8"), ("physics", "--epochs", "5"), ("physics", "--rate", "25"),
+    ("hybrid", "--hidden", "8"), ("hybrid", "--lr", "0.01")])
 def test_train_refuses_options_the_estimator_does_not_use(csv_logs, tmp_path, estimator, option,
                                                           value):
     out = tmp_path / "m.snmnn"

@@ -14,7 +14,7 @@ from snmnn.estimator import Estimator
 from snmnn.hybrid import HybridEstimator, HybridStream
 from snmnn.live import AccuracyModel, LiveConfig, LiveEstimator
 from snmnn.logs import read_tlog, write_tlog
-from snmnn.models import hybrid, load_model, recommended
+from snmnn.models import adaptive_physics, hybrid, load_model, recommended
 from snmnn.sim import simulate
 
 OUTAGE_T = 6.0
@@ -25,7 +25,7 @@ def _kinds() -> dict[str, BaseEstimator]:
 
     # the odometry filter without the barometer: the live loop does not read one
     return {"paper": Estimator(gamma=1.0, hidden=[8], seed=0),
-            "recommended": recommended(seed=0),
+            "physics": adaptive_physics(seed=0),
             "hybrid": hybrid(seed=0),
             "odometry": OdometryEstimator(baro=False)}
 
@@ -55,9 +55,14 @@ def test_every_kind_is_registered_and_public() -> None:
     assert kinds["Estimator"] is Estimator and kinds["HybridEstimator"] is HybridEstimator
     assert snmnn.recommended(seed=0).config == recommended(seed=0).config
     assert isinstance(snmnn.recommended(), BaseEstimator) and not snmnn.recommended().fitted
+    # the recommended estimator is the odometry filter with its defaults (docs/odometry.md)
+    from snmnn.odometry import OdometryEstimator
+
+    assert type(snmnn.recommended()) is OdometryEstimator
+    assert snmnn.recommended(seed=3).config == OdometryEstimator(seed=3).config
 
 
-@pytest.mark.parametrize("kind", ["paper", "recommended", "hybrid", "odometry"])
+@pytest.mark.parametrize("kind", ["paper", "physics", "hybrid", "odometry"])
 def test_interface(kind: str, fitted: dict[str, BaseEstimator], tmp_path: Path) -> None:
     est = fitted[kind]
     log = simulate("circle", 8.0, seed=5)
@@ -159,7 +164,7 @@ def test_feature_row_bad_omega_max() -> None:
 
 
 # -- streams: what the live loop runs is what the steppers run -----------------------------
-@pytest.mark.parametrize("kind", ["paper", "recommended", "hybrid", "odometry"])
+@pytest.mark.parametrize("kind", ["paper", "physics", "hybrid", "odometry"])
 def test_stream_equals_stepper(kind: str, fitted: dict[str, BaseEstimator]) -> None:
     est = fitted[kind]
     # on the estimator's own clock, so the odometry filter's native samples are the stream's
@@ -199,7 +204,7 @@ def test_stream_equals_stepper(kind: str, fitted: dict[str, BaseEstimator]) -> N
         np.testing.assert_allclose(out_a[j0:], free, atol=1e-12)
 
 
-@pytest.mark.parametrize("kind", ["paper", "recommended", "hybrid", "odometry"])
+@pytest.mark.parametrize("kind", ["paper", "physics", "hybrid", "odometry"])
 def test_live_loop_flies_every_kind(kind: str, fitted: dict[str, BaseEstimator],
                                     sim_tlog: Path) -> None:
     from pymavlink import mavutil
@@ -272,7 +277,7 @@ int main(void) {
 """
 
 
-@pytest.mark.parametrize("kind,dtype", [("recommended", "float64"), ("hybrid", "float64"),
+@pytest.mark.parametrize("kind,dtype", [("physics", "float64"), ("hybrid", "float64"),
                                         ("hybrid", "float32")])
 def test_hybrid_c_export_equals_the_stream(kind: str, dtype: str, fitted: dict[str, BaseEstimator],
                                            tmp_path: Path) -> None:

@@ -8,7 +8,7 @@ implementations from before the numerics moved into the core):
 ``ReferenceHybridStream``, and :meth:`snmnn.baselines.Physics.acceleration`.
 Under test: the core objects themselves and the package's public paths that
 now run them (:class:`snmnn.hybrid.HybridStepper`, ``Physics.rollout`` /
-``rollout_windows``, :class:`snmnn.hybrid.HybridStream`). Estimators: ``snmnn.models.recommended(seed=0)`` (zero
+``rollout_windows``, :class:`snmnn.hybrid.HybridStream`). Estimators: ``snmnn.models.adaptive_physics(seed=0)`` (zero
 residual, offset adaptation) and ``snmnn.models.hybrid(seed=0)`` (an SN-MNN
 residual, trained a few epochs; the core runs that network itself), each
 fitted on simulated flights and on Crazyflie flights. Tolerance: 1e-12 m
@@ -27,7 +27,7 @@ from snmnn.baselines import Physics, causal_velocity
 from snmnn.estimator import prepare_log
 from snmnn.evaluate import tile_windows
 from snmnn.hybrid import RESIDUAL_FEATURES, HybridEstimator, HybridStepper, residual_inputs
-from snmnn.models import hybrid, recommended
+from snmnn.models import adaptive_physics, hybrid
 
 TOL = 1e-12
 RATE = 50.0
@@ -81,13 +81,13 @@ def split(request, sim_flights) -> tuple[list, list]:
 
 
 def _fitted(kind: str, train: list) -> HybridEstimator:
-    est = recommended(seed=0) if kind == "recommended" else hybrid(seed=0)
-    est.fit(train, epochs=0 if kind == "recommended" else EPOCHS, progress=False)
+    est = adaptive_physics(seed=0) if kind == "physics" else hybrid(seed=0)
+    est.fit(train, epochs=0 if kind == "physics" else EPOCHS, progress=False)
     return est
 
 
-@pytest.fixture(scope="module", params=[("sim", "recommended"), ("sim", "hybrid"),
-                                        ("crazyflie", "recommended"), ("crazyflie", "hybrid")],
+@pytest.fixture(scope="module", params=[("sim", "physics"), ("sim", "hybrid"),
+                                        ("crazyflie", "physics"), ("crazyflie", "hybrid")],
                 ids=lambda p: f"{p[0]}-{p[1]}")
 def case(request, sim_flights) -> tuple[HybridEstimator, list]:
     data, kind = request.param
@@ -417,7 +417,7 @@ def _push_all(stream, log, trusted: np.ndarray, vel: np.ndarray | None) -> np.nd
     return np.array(out)
 
 
-@pytest.mark.parametrize("kind", ["recommended", "hybrid"])
+@pytest.mark.parametrize("kind", ["physics", "hybrid"])
 def test_stream_equals_python(split, kind: str) -> None:
     train, test = split
     est = _fitted(kind, train)
@@ -433,5 +433,5 @@ def test_stream_equals_python(split, kind: str) -> None:
             got = _push_all(stream, res, trusted, vel)
             expect = _push_all(RP.ReferenceHybridStream(est, res.omega_max), res, trusted, vel)
             assert _max_err(got, expect) <= TOL
-            if kind == "recommended":
+            if kind == "physics":
                 assert np.any(stream.bias != 0.0)  # the adaptation ran

@@ -548,10 +548,10 @@ def test_a_stepper_outside_the_contract_is_refused_by_name() -> None:
 
 
 def test_contract_estimators_are_named_by_their_name() -> None:
-    from snmnn.models import recommended
+    from snmnn.models import adaptive_physics
 
     log = flight(duration=12.0, seed=16)
-    est = recommended()
+    est = adaptive_physics()
     est.fit([log], epochs=0, progress=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -14,7 +14,7 @@ from snmnn.estimator import prepare_log
 from snmnn.evaluate import compare, summarise_windows, tile_windows, window_result
 from snmnn.fusion import FusionNoise
 from snmnn.logs import split_flights
-from snmnn.models import recommended
+from snmnn.models import adaptive_physics
 
 WINDOWS = (2.0, 10.0)
 #: the fused mode as it was: constant fix noise, every state updated, no source resets,
@@ -28,17 +28,17 @@ def setup():
     # the quick demo's kind of flights (random manual-style, a square, a circle)
     cfg = DemoConfig(patterns=("random",) * 3 + ("square", "circle"), duration_s=40.0)
     train, test = split_flights(demo_flights(cfg), ratio=(3, 2), seed=0)
-    rec = recommended()
+    rec = adaptive_physics()
     rec.fit(train, epochs=0, progress=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        comp = compare(train, test, estimators={"recommended": rec}, windows=WINDOWS)
+        comp = compare(train, test, estimators={"physics": rec}, windows=WINDOWS)
     return train, test, rec, comp
 
 
 def test_fused_is_never_worse_than_free_on_the_same_windows(setup) -> None:
     _, test, rec, comp = setup
-    free, fused = comp.row("recommended", "free"), comp.row("recommended", "fused")
+    free, fused = comp.row("physics", "free"), comp.row("physics", "fused")
     for w in WINDOWS:
         assert fused.windows[w].n_windows == free.windows[w].n_windows > 0
         assert fused.windows[w].end_error <= free.windows[w].end_error, w
@@ -62,7 +62,7 @@ def test_fused_is_never_worse_than_free_on_the_same_windows(setup) -> None:
 
 def test_returning_gps_takes_over_at_once(setup) -> None:
     _, test, rec, comp = setup
-    noise = FusionNoise().with_accuracy(comp.accuracy["recommended"][10.0])
+    noise = FusionNoise().with_accuracy(comp.accuracy["physics"][10.0])
     slowest = {"new": 0.0, "legacy": 0.0}
     for log in test:
         with warnings.catch_warnings():

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from snmnn import SNMNN, Estimator, recommended, simulate
+from snmnn import SNMNN, Estimator, simulate
+from snmnn.models import adaptive_physics
 from snmnn.hybrid import HybridEstimator
 from snmnn.modelfile import (
     MAX_META_DEPTH,
@@ -39,7 +40,7 @@ def good_files(tmp_path_factory) -> dict[str, Path]:
     net = SNMNN(n_inputs=5, n_outputs=3, hidden=[4], seed=2)
     est = Estimator(hidden=[4], rate_hz=25)
     est.fit([log], epochs=1, progress=False)
-    hyb = recommended(seed=0)
+    hyb = adaptive_physics(seed=0)
     hyb.fit([log], epochs=0, progress=False)
     out = {}
     for kind, obj in (("SNMNN", net), ("Estimator", est), ("HybridEstimator", hyb)):

@@ -278,7 +278,7 @@ def test_each_cell_needs_only_the_cells_above_it() -> None:
 def test_the_recommended_estimator_is_shown(executed: tuple[dict, Path]) -> None:
     nb, _ = executed
     out = _text(_cell(nb, "snmnn.recommended("))
-    assert "fitted on 6 flights: c = " in out
+    assert "OdometryEstimator(" in out and "fitted on 6 flights: drag k = " in out
     table = _data(_cell(nb, "to_markdown()"), "text/markdown")[0]
     for mode in ("teacher", "free", "fused"):
         assert f"| recommended | {mode} |" in table

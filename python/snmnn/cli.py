@@ -239,13 +239,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 #: Options of ``snmnn train`` that an estimator kind does not use.
 _UNUSED_BY = {
-    "recommended": ("gamma", "hidden", "features", "target", "rate", "epochs", "lr"),
+    "recommended": ("hidden", "features", "target", "epochs", "lr", "gamma"),
+    "physics": ("gamma", "hidden", "features", "target", "rate", "epochs", "lr"),
     "hybrid": ("hidden", "features", "target", "rate", "lr"),
     "odometry": ("hidden", "features", "target", "epochs", "lr", "gamma"),
     "paper": (),
 }
 _WHY_UNUSED = {
-    "recommended": "Eq. (1) physics with no network to train",
+    "recommended": "the odometry filter fitted by least squares, no network "
+                   "(snmnn.recommended)",
+    "physics": "Eq. (1) physics with no network to train",
     "hybrid": "its residual network's size, inputs, rate and learning rate are fixed "
               "(snmnn.models.hybrid)",
     "odometry": "the IMU + rotor-dynamics filter fitted by least squares, no network "
@@ -266,29 +269,32 @@ def cmd_train(args: argparse.Namespace) -> int:
     logs = _load_args(args, args.logs)
     est: Any
     with _Notices(args.logs):
-        if args.estimator == "recommended":
-            est = models.recommended(seed=args.seed)
+        if args.estimator == "physics":
+            est = models.adaptive_physics(seed=args.seed)
             est.fit(logs, epochs=models.RECOMMENDED_EPOCHS, progress=False)
         elif args.estimator == "hybrid":
             est = models.hybrid(seed=args.seed, gamma=args.gamma)
             # the hybrid's residual network is trained HYBRID_EPOCHS unless --epochs is given
             epochs = args.epochs if "epochs" in _given(args) else models.HYBRID_EPOCHS
             loss = est.fit(logs, epochs=epochs, progress=not args.no_progress)
-        elif args.estimator == "odometry":
+        elif args.estimator in ("recommended", "odometry"):
+            # models.recommended() is this filter with its defaults; --rate sets its clock
             from snmnn.odometry import OdometryEstimator
 
             est = OdometryEstimator(rate_hz=args.rate, seed=args.seed)
-            est.fit(logs, progress=False)
+            est.fit(logs, epochs=models.RECOMMENDED_EPOCHS, progress=False)
         else:
             est = Estimator(gamma=args.gamma, hidden=args.hidden, features=args.features,
                             target=args.target, rate_hz=args.rate, seed=args.seed, lr=args.lr)
             loss = est.fit(logs, epochs=args.epochs, progress=not args.no_progress)
-    if args.estimator == "recommended":
+    if args.estimator == "physics":
         p = est.physics
-        print(f"fitted the recommended estimator (Eq. (1) physics with residual-offset adaptation) "
-              f"on {len(logs)} flight(s): c = {p.c:.4g} m/s^2, k_d = {p.k_d:.4g} 1/s")
-    elif args.estimator == "odometry":
-        print(f"fitted the odometry filter (IMU + rotor drag + thrust) on {len(logs)} flight(s)")
+        print(f"fitted Eq. (1) physics with residual-offset adaptation on {len(logs)} flight(s): "
+              f"c = {p.c:.4g} m/s^2, k_d = {p.k_d:.4g} 1/s")
+    elif args.estimator in ("recommended", "odometry"):
+        which = "the recommended estimator, " if args.estimator == "recommended" else ""
+        print(f"fitted {which}the odometry filter (IMU + rotor drag + thrust + velocity prior) "
+              f"on {len(logs)} flight(s)")
     elif args.estimator == "hybrid":
         print(f"trained the hybrid (physics + SN-MNN residual, gamma {args.gamma}) on {len(logs)} "
               f"flight(s) for {len(loss)} epochs")
@@ -505,17 +511,17 @@ def _parser() -> argparse.ArgumentParser:
     sp = command("train", help="train an estimator on flight logs",
                  description="Fits an estimator on flight logs and writes it as a model file. "
                  "The network options (--gamma, --hidden, --features, --target, --rate, "
-                 "--epochs, --lr) apply to --estimator paper; the recommended estimator has "
-                 "no network and the hybrid's is fixed except --gamma and --epochs; an option "
+                 "--epochs, --lr) apply to --estimator paper; the recommended and physics estimators "
+                 "have no network and the hybrid's is fixed except --gamma and --epochs; an option "
                  "the chosen estimator does not use is refused.")
     sp.add_argument("logs", nargs="+", metavar="LOG", help=_LOG_HELP)
-    sp.add_argument("--estimator", choices=["recommended", "hybrid", "odometry", "paper"],
+    sp.add_argument("--estimator", choices=["recommended", "physics", "hybrid", "odometry", "paper"],
                     default="recommended",
-                    help="recommended: Eq. (1) physics with residual-offset adaptation (flies "
-                    "with snmnn live and exports to C); hybrid: the same with an SN-MNN residual; "
-                    "odometry: the IMU + rotor-dynamics filter (docs/odometry.md: better on every "
-                    "data set here; snmnn live flies it without the barometer); paper: the "
-                    "paper's SN-MNN")
+                    help="recommended: the odometry filter, IMU + rotor drag + thrust "
+                    "(docs/odometry.md: better than the others on every data set here; needs the "
+                    "IMU; snmnn live flies it without the barometer); odometry: the same; "
+                    "physics: Eq. (1) physics with residual-offset adaptation (no IMU needed); "
+                    "hybrid: physics with an SN-MNN residual; paper: the paper's SN-MNN")
     sp.add_argument("-o", "--output", required=True, help="model file to write")
     sp.add_argument("--gamma", type=_gamma, default=1.0, action=_Explicit,
                     help="Lipschitz bound of the network (in standardised units), or 'none' "

@@ -4,9 +4,8 @@ Simulates the paper's kind of data set (random manual-style flights plus
 autonomous squares and circles, a 1.1 kg 250-size quadrotor in mild wind),
 splits it 3:2 by flight, trains the SN-MNN (gamma = 1) and the plain MNN in
 the paper's configuration and fits the recommended estimator
-(:func:`snmnn.recommended`: Eq. (1) physics with the residual
-acceleration's offset adapted before each outage; docs/estimators.md says
-why), evaluates them against the baselines of SPEC §4 in teacher, free and
+(:func:`snmnn.recommended`: the odometry filter, the IMU with the rotor
+drag and thrust as measurements; docs/odometry.md says why), evaluates them against the baselines of SPEC §4 in teacher, free and
 fused modes, and writes the table (Markdown, CSV, JSON) and the figures.
 """
 
