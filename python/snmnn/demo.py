@@ -3,10 +3,12 @@
 Simulates the paper's kind of data set (random manual-style flights plus
 autonomous squares and circles, a 1.1 kg 250-size quadrotor in mild wind),
 splits it 3:2 by flight, trains the SN-MNN (gamma = 1) and the plain MNN in
-the paper's configuration and fits the recommended estimator
+the paper's configuration, fits the recommended estimator
 (:func:`snmnn.recommended`: the odometry filter, the IMU with the rotor
-drag and thrust as measurements; docs/odometry.md says why), evaluates them against the baselines of SPEC §4 in teacher, free and
-fused modes, and writes the table (Markdown, CSV, JSON) and the figures.
+drag and thrust as measurements; docs/odometry.md says why) and the one
+recommended before it (:func:`snmnn.models.adaptive_physics`), evaluates
+them against the baselines of SPEC §4 in teacher, free and fused modes,
+and writes the table (Markdown, CSV, JSON) and the figures.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from snmnn.estimator import Estimator
 from snmnn.evaluate import Comparison, compare
 from snmnn.literals import Pattern
 from snmnn.logs import FlightLog, split_flights
-from snmnn.models import RECOMMENDED_EPOCHS, recommended
+from snmnn.models import RECOMMENDED_EPOCHS, adaptive_physics, recommended
 from snmnn.sim import simulate
 
 __all__ = ["DemoConfig", "DemoResult", "demo_flights", "run_demo"]
@@ -136,12 +138,16 @@ def _figures(sn: Estimator, mnn: Estimator, rec: Any, log: FlightLog, out: Path,
         from snmnn.fusion import replay
 
         fused = replay(log, sn, outage=(t0, t1))
-        rec_fused = replay(log, rec, outage=(t0, t1))
         none = replay(log, "gps", outage=(t0, t1), rate_hz=sn.rate_hz)
         tracks["SN-MNN + EKF"] = in_outage(fused.pos, fused.t)
-        tracks["recommended + EKF"] = in_outage(rec_fused.pos, rec_fused.t)
-        for label, r in (("SN-MNN + EKF", fused), ("recommended + EKF", rec_fused),
-                         ("EKF IMU+baro", none)):
+        runs = [("SN-MNN + EKF", fused)]
+        # an estimator that fuses the IMU itself (the odometry filter) is its own fused
+        # estimate, as in the table: a second EKF over it is not drawn
+        if not rec.FUSES_IMU:
+            rec_fused = replay(log, rec, outage=(t0, t1))
+            tracks["recommended + EKF"] = in_outage(rec_fused.pos, rec_fused.t)
+            runs.append(("recommended + EKF", rec_fused))
+        for label, r in (*runs, ("EKF IMU+baro", none)):
             e = np.linalg.norm(r.error(), axis=1)
             errors[label] = np.interp(t, r.t, e)
     files["trajectory"] = out / "trajectory.png"
@@ -225,6 +231,9 @@ def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
         est.fit(train, epochs=cfg.epochs, progress=progress)
     rec = recommended(seed=cfg.seed)
     rec.fit(train, epochs=RECOMMENDED_EPOCHS, progress=False)
+    # the estimator recommended before the odometry filter, for comparison (no IMU needed)
+    phys = adaptive_physics(seed=cfg.seed)
+    phys.fit(train, epochs=RECOMMENDED_EPOCHS, progress=False)
     seconds["train"] = time.perf_counter() - tic
 
     # the test flights are evaluated in worker processes, one task each, and the figures
@@ -235,7 +244,8 @@ def run_demo(out: str | os.PathLike[str] = "out/demo", *, quick: bool = False,
         if figures and pool is not None:
             drawn = pool.submit(_figures, sn, mnn, rec, test[0], outdir, cfg)
         tic = time.perf_counter()
-        comp = compare(train, test, estimators={"SN-MNN": sn, "MNN": mnn, "recommended": rec},
+        comp = compare(train, test, estimators={"SN-MNN": sn, "MNN": mnn, "recommended": rec,
+                                                "physics + adaptation": phys},
                        windows=cfg.windows, fusion=None if cfg.fusion else False,
                        progress=progress, executor=pool)
         seconds["evaluate"] = time.perf_counter() - tic
