@@ -17,7 +17,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from snmnn import SNMNN, Estimator, simulate
-from snmnn.models import adaptive_physics
 from snmnn.hybrid import HybridEstimator
 from snmnn.modelfile import (
     MAX_META_DEPTH,
@@ -26,7 +25,7 @@ from snmnn.modelfile import (
     read_model_file,
     write_model_file,
 )
-from snmnn.models import load_model
+from snmnn.models import adaptive_physics, load_model
 
 LOADERS: dict[str, Any] = {"SNMNN": SNMNN.load, "Estimator": Estimator.load,
                            "HybridEstimator": HybridEstimator.load}
