@@ -4,7 +4,8 @@
 use nalgebra::{DMatrix, DVector, SVD};
 
 use crate::error::{Error, Result};
-use crate::linalg::{dot, gemv_add, gemv_t, normalize, scale};
+use crate::linalg::{self, dot, normalize, scale};
+use crate::mnn::kernels;
 
 /// Normalisation floor of the power iteration (as torch's `spectral_norm`).
 pub const EPS: f64 = 1e-12;
@@ -49,13 +50,48 @@ impl PowerIteration {
     #[inline(always)]
     pub fn estimate(&mut self, w: &DMatrix<f64>, iterations: usize) -> f64 {
         for _ in 0..iterations.max(1) {
-            gemv_t(self.v.as_mut_slice(), w.as_slice(), self.u.as_slice());
+            linalg::gemv_t(self.v.as_mut_slice(), w.as_slice(), self.u.as_slice());
             normalize(self.v.as_mut_slice(), EPS);
-            self.wv.fill(0.0);
-            gemv_add(self.wv.as_mut_slice(), w.as_slice(), self.v.as_slice());
+            kernels::affine(self.wv.as_mut_slice(), None, w.as_slice(), self.v.as_slice(), None);
             self.u.copy_from(&self.wv);
             normalize(self.u.as_mut_slice(), EPS);
         }
+        dot(self.u.as_slice(), self.wv.as_slice())
+    }
+
+    /// Quarter 1 of a step of [`PowerIteration::estimate`]: v = W^T u.
+    ///
+    /// The quarters (1 to 4, in order) and [`PowerIteration::sigma`] let a
+    /// caller interleave the independent power iterations of several
+    /// matrices: each sees the same operations as in `estimate`, so the
+    /// results are the same.
+    #[inline(always)]
+    pub(crate) fn step_v(&mut self, w: &DMatrix<f64>) {
+        linalg::gemv_t(self.v.as_mut_slice(), w.as_slice(), self.u.as_slice());
+    }
+
+    /// Quarter 2: v normalised.
+    #[inline(always)]
+    pub(crate) fn step_norm_v(&mut self) {
+        normalize(self.v.as_mut_slice(), EPS);
+    }
+
+    /// Quarter 3: u = W v.
+    #[inline(always)]
+    pub(crate) fn step_u(&mut self, w: &DMatrix<f64>) {
+        kernels::affine(self.wv.as_mut_slice(), None, w.as_slice(), self.v.as_slice(), None);
+        linalg::copy(self.u.as_mut_slice(), self.wv.as_slice());
+    }
+
+    /// Quarter 4: u normalised.
+    #[inline(always)]
+    pub(crate) fn step_norm_u(&mut self) {
+        normalize(self.u.as_mut_slice(), EPS);
+    }
+
+    /// The estimate u^T W v after the last step.
+    #[inline(always)]
+    pub(crate) fn sigma(&self) -> f64 {
         dot(self.u.as_slice(), self.wv.as_slice())
     }
 }

@@ -74,6 +74,7 @@ use super::optim::{Optimizer, ParamSet};
 use super::train::{check_rows, validate_segments};
 use super::{Mnn, State};
 use crate::error::{Error, Result};
+use super::kernels::with_isa;
 use crate::linalg::{copy, dot, gemv_t, ger};
 
 /// The affine feedback of outputs into inputs (see the module docs).
@@ -488,21 +489,10 @@ impl Mnn {
         }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn window_backward_avx2(&self, win: &mut Window, len: usize, fb: &Feedback) {
-        self.window_backward_impl(win, len, fb)
-    }
-
     /// [`Mnn::window_backward_impl`] in the fastest build this CPU runs
     /// (bit-identical results).
     pub(crate) fn window_backward(&self, win: &mut Window, len: usize, fb: &Feedback) {
-        #[cfg(target_arch = "x86_64")]
-        if self.simd {
-            // SAFETY: `simd` is only true when AVX2 was detected at run time.
-            return unsafe { self.window_backward_avx2(win, len, fb) };
-        }
-        self.window_backward_impl(win, len, fb)
+        with_isa!(self.isa, self.window_backward_impl(win, len, fb))
     }
 
     /// Advances `win.shadow` teacher-forced over rows `start..start + n`.

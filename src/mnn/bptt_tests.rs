@@ -1,4 +1,5 @@
 use super::*;
+use crate::mnn::kernels::Isa;
 use crate::mnn::{AdamConfig, MnnConfig, NormMode};
 use crate::rng::Rng;
 use nalgebra::DVector;
@@ -513,9 +514,9 @@ fn multistep_training_is_bitwise_deterministic_and_simd_agnostic() {
         alpha: vec![0.2; 3],
         beta: vec![0.01; 3],
     };
-    let run = |simd: bool, opt: Optimizer| {
+    let run = |isa: Isa, opt: Optimizer| {
         let mut net = Mnn::new(cfg(11, vec![37, 9], Some(1.0), NormMode::Exact, true)).unwrap();
-        net.simd = simd && crate::linalg::avx2_available();
+        net.isa = isa;
         let losses: Vec<u64> = (0..3)
             .map(|e| {
                 net.fit_epoch_multistep(
@@ -539,11 +540,13 @@ fn multistep_training_is_bitwise_deterministic_and_simd_agnostic() {
         (losses, net.params())
     };
     for opt in [Optimizer::Sgd, Optimizer::Adam(AdamConfig::default())] {
-        let a = run(true, opt);
-        let b = run(true, opt);
-        let c = run(false, opt);
+        let best = Isa::detect();
+        let a = run(best, opt);
+        let b = run(best, opt);
         assert_eq!(a, b);
-        assert_eq!(a, c);
+        for isa in Isa::available() {
+            assert_eq!(a, run(isa, opt), "{isa:?}");
+        }
         assert!(
             f64::from_bits(a.0[2]) < f64::from_bits(a.0[0]),
             "training should reduce the loss: {:?}",

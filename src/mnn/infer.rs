@@ -12,7 +12,8 @@ use super::activation::tanh_inplace;
 use super::train::{check_rows, validate_segments};
 use super::{Layer, Mnn, State};
 use crate::error::{check_finite, Error, Result};
-use crate::linalg::{copy, gemv_add};
+use super::kernels::{affine, with_isa};
+use crate::linalg::copy;
 
 /// One forward step of the network made of `layers`, memory coefficients `a`
 /// and output feedback `c` on the memory `st` with input `x` (N_0 values):
@@ -64,9 +65,13 @@ fn forward_parts(
             continue;
         };
         let out = out.as_mut_slice();
-        copy(out, layer.b.as_slice());
-        gemv_add(out, layer.w.as_slice(), input.as_slice());
-        gemv_add(out, layer.q.as_slice(), mem.as_slice());
+        affine(
+            out,
+            Some(layer.b.as_slice()),
+            layer.w.as_slice(),
+            input.as_slice(),
+            Some((layer.q.as_slice(), mem.as_slice())),
+        );
         if l + 1 < big_l {
             tanh_inplace(out);
         }
@@ -129,36 +134,14 @@ impl Mnn {
         );
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn forward_avx2(&mut self) {
-        self.forward()
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn forward_on_avx2(&self, st: &mut State, x: &[f64]) {
-        self.forward_on(st, x)
-    }
-
     /// [`Mnn::forward`] in the fastest build this CPU runs.
     pub(crate) fn forward_fast(&mut self) {
-        #[cfg(target_arch = "x86_64")]
-        if self.simd {
-            // SAFETY: `simd` is only true when AVX2 was detected at run time.
-            return unsafe { self.forward_avx2() };
-        }
-        self.forward()
+        with_isa!(self.isa, self.forward())
     }
 
     /// [`Mnn::forward_on`] in the fastest build this CPU runs.
     pub(crate) fn forward_on_fast(&self, st: &mut State, x: &[f64]) {
-        #[cfg(target_arch = "x86_64")]
-        if self.simd {
-            // SAFETY: `simd` is only true when AVX2 was detected at run time.
-            return unsafe { self.forward_on_avx2(st, x) };
-        }
-        self.forward_on(st, x)
+        with_isa!(self.isa, self.forward_on(st, x))
     }
 
     /// A zero memory shaped for this network (the state at a segment start),
@@ -243,6 +226,15 @@ impl Mnn {
         validate_segments(segments, rows)?;
         self.check_memory(mem)?;
         let mut out = vec![0.0; rows * n_out];
+        // the whole loop in one build, so the step inlines into it
+        with_isa!(self.isa, self.predict_loop(mem, x, segments, &mut out));
+        Ok(out)
+    }
+
+    /// The loop of [`Mnn::predict_in`] (arguments checked there).
+    #[inline(always)]
+    fn predict_loop(&self, mem: &mut State, x: &[f64], segments: &[usize], out: &mut [f64]) {
+        let (n_in, n_out) = (self.cfg.n_inputs, self.cfg.n_outputs);
         let mut k = 0;
         for &len in segments {
             mem.clear();
@@ -253,11 +245,10 @@ impl Mnn {
                 ) else {
                     break;
                 };
-                self.forward_on_fast(mem, xk);
+                self.forward_on(mem, xk);
                 copy(yk, mem.y.as_slice());
                 k += 1;
             }
         }
-        Ok(out)
     }
 }

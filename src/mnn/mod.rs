@@ -17,6 +17,7 @@
 mod activation;
 mod bptt;
 mod infer;
+pub(crate) mod kernels;
 mod optim;
 mod params;
 pub(crate) mod train;
@@ -24,7 +25,6 @@ pub(crate) mod train;
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
-use crate::linalg::avx2_available;
 use crate::rng::Rng;
 pub use crate::spectral::NormMode;
 use crate::spectral::{self, PowerIteration};
@@ -230,12 +230,14 @@ pub struct Mnn {
     /// Input buffer of one step.
     pub(crate) x: DVector<f64>,
     pub(crate) rng: Rng,
-    /// Run the hot loops in code compiled for AVX2 (detected at run time).
-    /// Results are bit-identical either way: the kernels fix their order of
-    /// operations and no fused multiply-add is enabled.
-    pub(crate) simd: bool,
+    /// The instruction set the hot loops run in (detected at run time).
+    /// Results are bit-identical in every one: the kernels fix their order
+    /// of operations and never fuse a multiply and an add.
+    pub(crate) isa: kernels::Isa,
     /// Adam's moments, from the first Adam update on (None for SGD).
     pub(crate) adam: Option<AdamState>,
+    /// `cfg.target_norm()`, computed once.
+    pub(crate) target_norm: Option<f64>,
 }
 
 impl Mnn {
@@ -272,6 +274,7 @@ impl Mnn {
             .map(|&s| DVector::from_fn(s, |_, _| rng.uniform()))
             .collect();
         let n_out = cfg.n_outputs;
+        let cfg_norm = cfg.target_norm();
         let mut net = Mnn {
             state: State::zeros(&sizes),
             delta: sizes[1..].iter().map(|&s| DVector::zeros(s)).collect(),
@@ -285,8 +288,9 @@ impl Mnn {
             a,
             rng,
             cfg,
-            simd: avx2_available(),
+            isa: kernels::Isa::detect(),
             adam: None,
+            target_norm: cfg_norm,
         };
         if let Some(s) = net.cfg.target_norm() {
             let mode = net.cfg.norm;
@@ -313,11 +317,34 @@ impl Mnn {
     /// the plain MNN).
     #[inline(always)]
     pub(crate) fn normalise(&mut self, iterations: usize) {
-        if let Some(s) = self.cfg.target_norm() {
+        // spectral::project of every W and Q, their independent power
+        // iterations interleaved step by step so that one matrix's chains of
+        // dependent operations (reductions, square roots, divisions) overlap
+        // the others'; each matrix sees the same operations as in `project`
+        if let Some(s) = self.target_norm {
             let mode = self.cfg.norm;
-            for layer in &mut self.layers {
-                spectral::project(&mut layer.w, &mut layer.pi_w, s, mode, iterations);
-                spectral::project(&mut layer.q, &mut layer.pi_q, s, mode, iterations);
+            for _ in 0..iterations.max(1) {
+                for l in self.layers.iter_mut() {
+                    l.pi_w.step_v(&l.w);
+                    l.pi_q.step_v(&l.q);
+                }
+                for l in self.layers.iter_mut() {
+                    l.pi_w.step_norm_v();
+                    l.pi_q.step_norm_v();
+                }
+                for l in self.layers.iter_mut() {
+                    l.pi_w.step_u(&l.w);
+                    l.pi_q.step_u(&l.q);
+                }
+                for l in self.layers.iter_mut() {
+                    l.pi_w.step_norm_u();
+                    l.pi_q.step_norm_u();
+                }
+            }
+            for l in self.layers.iter_mut() {
+                let (sw, sq) = (l.pi_w.sigma(), l.pi_q.sigma());
+                spectral::rescale(&mut l.w, sw, s, mode);
+                spectral::rescale(&mut l.q, sq, s, mode);
             }
         }
     }

@@ -17,6 +17,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::kernels::with_isa;
 use super::Mnn;
 use crate::error::{check_finite, Error, Result};
 
@@ -276,11 +277,39 @@ fn adam_slice(
     bc1: f64,
     bc2: f64,
 ) {
+    // x / 1.0 is x exactly (NaN, infinities and signed zeros included), and
+    // both corrections round to 1.0 once beta^t < 2^-54 (t > 350 for beta1
+    // = 0.9, t > 37,000 for beta2 = 0.999): skipping those divisions then
+    // gives the same bits and saves the divider, this loop's bottleneck
+    match (bc1 == 1.0, bc2 == 1.0) {
+        (false, false) => adam_loop::<true, true>(theta, g, m, v, lr, cfg, bc1, bc2),
+        (true, false) => adam_loop::<false, true>(theta, g, m, v, lr, cfg, bc1, bc2),
+        (false, true) => adam_loop::<true, false>(theta, g, m, v, lr, cfg, bc1, bc2),
+        (true, true) => adam_loop::<false, false>(theta, g, m, v, lr, cfg, bc1, bc2),
+    }
+}
+
+/// [`adam_slice`] with the divisions by `bc1` (`DIV1`) and `bc2` (`DIV2`)
+/// done or, when the correction is exactly 1, left out.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn adam_loop<const DIV1: bool, const DIV2: bool>(
+    theta: &mut [f64],
+    g: &[f64],
+    m: &mut [f64],
+    v: &mut [f64],
+    lr: f64,
+    cfg: &AdamConfig,
+    bc1: f64,
+    bc2: f64,
+) {
     let (b1, b2, eps) = (cfg.beta1, cfg.beta2, cfg.eps);
     for (((t, &g), m), v) in theta.iter_mut().zip(g).zip(m).zip(v) {
         *m = b1 * *m + (1.0 - b1) * g;
         *v = b2 * *v + (1.0 - b2) * (g * g);
-        *t -= lr * (*m / bc1) / ((*v / bc2).sqrt() + eps);
+        let mh = if DIV1 { *m / bc1 } else { *m };
+        let vh = if DIV2 { *v / bc2 } else { *v };
+        *t -= lr * mh / (vh.sqrt() + eps);
     }
 }
 
@@ -300,6 +329,12 @@ impl Mnn {
         lr_memory: f64,
         opt: &Optimizer,
     ) {
+        with_isa!(self.isa, self.apply_gradient_impl(g, lr, lr_memory, opt))
+    }
+
+    /// [`Mnn::apply_gradient`] (inlined into its caller's instruction set).
+    #[inline(always)]
+    fn apply_gradient_impl(&mut self, g: &ParamSet, lr: f64, lr_memory: f64, opt: &Optimizer) {
         match opt {
             Optimizer::Sgd => {
                 for (layer, ((gw, gq), gb)) in
@@ -412,6 +447,7 @@ impl Mnn {
 
     /// Writes the one-step gradient of the last [`Mnn::backward`] into `g`
     /// (the gradients of `update`, as arrays).
+    #[inline(always)]
     pub(crate) fn one_step_gradient(&self, g: &mut ParamSet) {
         use crate::linalg::ger;
         let st = &self.state;
@@ -473,15 +509,15 @@ impl Mnn {
     ) -> f64 {
         match opt {
             Optimizer::Sgd => self.train_sample(t, lr, lr_memory),
-            Optimizer::Adam(_) => {
-                self.forward_fast();
+            Optimizer::Adam(_) => with_isa!(self.isa, {
+                self.forward();
                 let sq = self.backward(t);
                 if sq.is_finite() {
                     self.one_step_gradient(g);
-                    self.apply_gradient(g, lr, lr_memory, opt);
+                    self.apply_gradient_impl(g, lr, lr_memory, opt);
                 }
                 sq
-            }
+            }),
         }
     }
 }

@@ -1,3 +1,4 @@
+use super::kernels::Isa;
 use super::*;
 use approx::assert_relative_eq;
 
@@ -341,11 +342,11 @@ fn params_round_trip_and_validation() {
 #[test]
 fn simd_and_portable_builds_agree_bit_for_bit() {
     let (x, y) = toy_data(400, 11, 3, 6);
-    let make = |simd: bool| {
+    let make = |isa: Isa| {
         let mut c = cfg(vec![37, 9], Some(1.0), NormMode::Exact, true);
         c.n_inputs = 11;
         let mut net = Mnn::new(c).unwrap();
-        net.simd = simd && avx2_available();
+        net.isa = isa;
         let loss = net
             .fit_epoch(&x, &y, 400, &[150, 250], 1e-3, 1e-4, true, 0)
             .unwrap();
@@ -355,13 +356,17 @@ fn simd_and_portable_builds_agree_bit_for_bit() {
             net.params(),
         )
     };
-    let (a, b) = (make(true), make(false));
-    assert_eq!(a.0, b.0);
-    assert_eq!(
-        a.1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-        b.1.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
-    );
-    assert_eq!(a.2, b.2);
+    let a = make(Isa::Portable);
+    for isa in Isa::available() {
+        let b = make(isa);
+        assert_eq!(a.0, b.0, "{isa:?}");
+        assert_eq!(
+            a.1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            b.1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            "{isa:?}"
+        );
+        assert_eq!(a.2, b.2, "{isa:?}");
+    }
 }
 
 #[test]

@@ -17,6 +17,7 @@
 
 use super::{Mnn, Optimizer, ParamSet};
 use crate::error::{check_finite, Error, Result};
+use super::kernels::with_isa;
 use crate::linalg::{gemv_t, ger};
 
 /// Checks that `segments` are positive and sum to `total`.
@@ -109,6 +110,13 @@ impl Mnn {
     /// projection of W and Q.
     #[inline(always)]
     pub(crate) fn update(&mut self, lr: f64, lr_memory: f64) {
+        self.update_plain(lr, lr_memory);
+        self.normalise(self.cfg.power_iterations);
+    }
+
+    /// The SGD step of [`Mnn::update`] without the projection.
+    #[inline(always)]
+    pub(crate) fn update_plain(&mut self, lr: f64, lr_memory: f64) {
         let st = &self.state;
         for (l, (layer, d)) in self
             .layers
@@ -162,7 +170,6 @@ impl Mnn {
                 }
             }
         }
-        self.normalise(self.cfg.power_iterations);
     }
 
     /// Forward, backward and (when the error is finite) the update for one
@@ -177,20 +184,9 @@ impl Mnn {
         sq
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn train_sample_avx2(&mut self, t: &[f64], lr: f64, lr_memory: f64) -> f64 {
-        self.train_sample_impl(t, lr, lr_memory)
-    }
-
     /// [`Mnn::train_sample_impl`] in the fastest build this CPU runs.
     pub(crate) fn train_sample(&mut self, t: &[f64], lr: f64, lr_memory: f64) -> f64 {
-        #[cfg(target_arch = "x86_64")]
-        if self.simd {
-            // SAFETY: `simd` is only true when AVX2 was detected at run time.
-            return unsafe { self.train_sample_avx2(t, lr, lr_memory) };
-        }
-        self.train_sample_impl(t, lr, lr_memory)
+        with_isa!(self.isa, self.train_sample_impl(t, lr, lr_memory))
     }
 
     /// One training epoch over row-major `x` (rows x N_0) and `y`

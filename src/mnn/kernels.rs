@@ -1,0 +1,223 @@
+//! The network's hot loops: a register-blocked form of
+//! [`crate::linalg::gemv_add`] that gives the same results bit for bit, and
+//! the run-time choice of the instruction set they are compiled for.
+//!
+//! Every output value is computed by the same operations in the same order as
+//! in [`crate::linalg`]; only the order in which independent values are
+//! computed changes (rows in register blocks across all the columns of a
+//! matrix-vector product, instead of the whole output vector loaded and
+//! stored once per column). No fused multiply-add is used, so every
+//! instruction set gives the same bits ([`Isa`]).
+
+use crate::linalg;
+
+/// The instruction set a network's loops run in, detected at run time. The
+/// results are bit-identical in all of them (tested): the loops fix their
+/// order of operations and never fuse a multiply and an add.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Isa {
+    /// Baseline x86-64 (SSE2) or another architecture.
+    Portable,
+    /// AVX2 (256-bit vectors). AVX-512 gives the same bits too but was
+    /// measured slower for these loops (the 11-100-3 network's vectors are
+    /// short and 512-bit code runs on fewer ports).
+    Avx2,
+}
+
+impl Isa {
+    /// The widest instruction set this CPU runs.
+    pub(crate) fn detect() -> Self {
+        if linalg::avx2_available() {
+            return Isa::Avx2;
+        }
+        Isa::Portable
+    }
+
+    /// Every instruction set this CPU runs, narrowest first (for tests).
+    #[cfg(test)]
+    pub(crate) fn available() -> Vec<Self> {
+        let best = Isa::detect();
+        [Isa::Portable, Isa::Avx2]
+            .into_iter()
+            .filter(|&i| i as u8 <= best as u8)
+            .collect()
+    }
+}
+
+/// Runs `$body` (an expression calling `#[inline(always)]` code) compiled for
+/// the instruction set `$isa`: the body becomes an `#[inline(always)]`
+/// closure inlined into a `#[target_feature]` function.
+macro_rules! with_isa {
+    ($isa:expr, $body:expr) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            #[inline]
+            unsafe fn avx2<R>(f: impl FnOnce() -> R) -> R {
+                f()
+            }
+            match $isa {
+                // SAFETY: `Isa::Avx2` is only chosen when the CPU was
+                // detected to run it (`Isa::detect`).
+                $crate::mnn::kernels::Isa::Avx2 => unsafe { avx2(#[inline(always)] || $body) },
+                $crate::mnn::kernels::Isa::Portable => $body,
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = $isa;
+            $body
+        }
+    }};
+}
+pub(crate) use with_isa;
+
+/// Rows per register block of [`affine`].
+const BLOCK: usize = 32;
+
+/// acc (B rows starting at `i0`) += sum over columns j of W[., j] x_j, in
+/// column order, W (rows x x.len()) column-major.
+#[inline(always)]
+fn block_gemv<const B: usize>(acc: &mut [f64; B], w: &[f64], rows: usize, i0: usize, x: &[f64]) {
+    for (j, &xj) in x.iter().enumerate() {
+        let Some(col) = w.get(j * rows + i0..j * rows + i0 + B) else {
+            return;
+        };
+        let Ok(col) = <&[f64; B]>::try_from(col) else {
+            return;
+        };
+        for (a, &wij) in acc.iter_mut().zip(col) {
+            *a += wij * xj;
+        }
+    }
+}
+
+/// Rows `i0..i0 + B` of out = init + W x + Q r (see [`affine`]).
+#[inline(always)]
+fn affine_block<const B: usize>(
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    w: &[f64],
+    x: &[f64],
+    q: Option<(&[f64], &[f64])>,
+    i0: usize,
+) {
+    let rows = out.len();
+    let mut acc = [0.0f64; B];
+    if let Some(b) = init.and_then(|b| b.get(i0..i0 + B)) {
+        acc.copy_from_slice(b);
+    }
+    block_gemv(&mut acc, w, rows, i0, x);
+    if let Some((q, r)) = q {
+        block_gemv(&mut acc, q, rows, i0, r);
+    }
+    if let Some(o) = out.get_mut(i0..i0 + B) {
+        o.copy_from_slice(&acc);
+    }
+}
+
+/// out = init + W x (+ Q r), W (rows x x.len()) and Q (rows x r.len())
+/// column-major, rows = out.len(); `init` None is zero.
+///
+/// Each entry is summed in the order of [`linalg::copy`] of `init` (or
+/// zeros) followed by [`linalg::gemv_add`] of W x and then of Q r: the
+/// initial value, then the columns of W, then those of Q, left to right.
+#[inline(always)]
+pub(crate) fn affine(
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    w: &[f64],
+    x: &[f64],
+    q: Option<(&[f64], &[f64])>,
+) {
+    let rows = out.len();
+    if rows <= 4 {
+        // few rows (an output layer): the sums stay in registers already
+        match init {
+            Some(b) => linalg::copy(out, b),
+            None => out.fill(0.0),
+        }
+        linalg::gemv_add(out, w, x);
+        if let Some((q, r)) = q {
+            linalg::gemv_add(out, q, r);
+        }
+        return;
+    }
+    let mut i0 = 0;
+    while i0 + BLOCK <= rows {
+        affine_block::<BLOCK>(out, init, w, x, q, i0);
+        i0 += BLOCK;
+    }
+    while i0 + 8 <= rows {
+        affine_block::<8>(out, init, w, x, q, i0);
+        i0 += 8;
+    }
+    while i0 + 4 <= rows {
+        affine_block::<4>(out, init, w, x, q, i0);
+        i0 += 4;
+    }
+    while i0 < rows {
+        affine_block::<1>(out, init, w, x, q, i0);
+        i0 += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    #[test]
+    fn kernels_match_linalg_bit_for_bit() {
+        let mut rng = crate::rng::Rng::new(11);
+        for &(r, c) in &[
+            (100, 11),
+            (3, 100),
+            (1, 1),
+            (7, 5),
+            (37, 9),
+            (9, 37),
+            (64, 3),
+            (33, 2),
+            (5, 0),
+            (0, 4),
+            (4, 17),
+        ] {
+            let w: Vec<f64> = (0..r * c).map(|_| rng.normal()).collect();
+            let q: Vec<f64> = (0..r * c).map(|_| rng.normal()).collect();
+            let x: Vec<f64> = (0..c).map(|_| rng.normal()).collect();
+            let m: Vec<f64> = (0..c).map(|_| rng.normal()).collect();
+            let b: Vec<f64> = (0..r).map(|_| rng.normal()).collect();
+            for isa in Isa::available() {
+                let mut want = b.clone();
+                linalg::gemv_add(&mut want, &w, &x);
+                linalg::gemv_add(&mut want, &q, &m);
+                let mut got = vec![f64::NAN; r];
+                with_isa!(isa, affine(&mut got, Some(&b), &w, &x, Some((&q, &m))));
+                assert_eq!(bits(&got), bits(&want), "affine {r}x{c} {isa:?}");
+                let mut want = vec![0.0; r];
+                linalg::gemv_add(&mut want, &w, &x);
+                with_isa!(isa, affine(&mut got, None, &w, &x, None));
+                assert_eq!(bits(&got), bits(&want), "gemv {r}x{c} {isa:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn signed_zeros_follow_linalg() {
+        // 0.0 + (-0.0) = +0.0: the zero start of a product is kept
+        let w = [-0.0; 40];
+        let x = [1.0; 4];
+        let mut got = [f64::NAN; 10];
+        affine(&mut got, None, &w, &x, None);
+        let mut want = [0.0; 10];
+        linalg::gemv_add(&mut want, &w, &x);
+        assert_eq!(bits(&got), bits(&want));
+        let b = [-0.0; 10];
+        affine(&mut got, Some(&b), &w, &x, None);
+        assert!(got.iter().all(|v| v.is_sign_negative()));
+    }
+}
