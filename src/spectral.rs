@@ -52,7 +52,13 @@ impl PowerIteration {
         for _ in 0..iterations.max(1) {
             linalg::gemv_t(self.v.as_mut_slice(), w.as_slice(), self.u.as_slice());
             normalize(self.v.as_mut_slice(), EPS);
-            kernels::affine(self.wv.as_mut_slice(), None, w.as_slice(), self.v.as_slice(), None);
+            kernels::affine(
+                self.wv.as_mut_slice(),
+                None,
+                w.as_slice(),
+                self.v.as_slice(),
+                None,
+            );
             self.u.copy_from(&self.wv);
             normalize(self.u.as_mut_slice(), EPS);
         }
@@ -79,7 +85,13 @@ impl PowerIteration {
     /// Quarter 3: u = W v.
     #[inline(always)]
     pub(crate) fn step_u(&mut self, w: &DMatrix<f64>) {
-        kernels::affine(self.wv.as_mut_slice(), None, w.as_slice(), self.v.as_slice(), None);
+        kernels::affine(
+            self.wv.as_mut_slice(),
+            None,
+            w.as_slice(),
+            self.v.as_slice(),
+            None,
+        );
         linalg::copy(self.u.as_mut_slice(), self.wv.as_slice());
     }
 

@@ -70,11 +70,11 @@
 
 use nalgebra::DVector;
 
+use super::kernels::with_isa;
 use super::optim::{Optimizer, ParamSet};
 use super::train::{check_rows, validate_segments};
 use super::{Mnn, State};
 use crate::error::{Error, Result};
-use super::kernels::with_isa;
 use crate::linalg::{copy, dot, gemv_t, ger};
 
 /// The affine feedback of outputs into inputs (see the module docs).

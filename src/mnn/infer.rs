@@ -9,10 +9,10 @@
 use nalgebra::DVector;
 
 use super::activation::tanh_inplace;
+use super::kernels::{affine, with_isa};
 use super::train::{check_rows, validate_segments};
 use super::{Layer, Mnn, State};
 use crate::error::{check_finite, Error, Result};
-use super::kernels::{affine, with_isa};
 use crate::linalg::copy;
 
 /// One forward step of the network made of `layers`, memory coefficients `a`

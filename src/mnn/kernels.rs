@@ -59,7 +59,12 @@ macro_rules! with_isa {
             match $isa {
                 // SAFETY: `Isa::Avx2` is only chosen when the CPU was
                 // detected to run it (`Isa::detect`).
-                $crate::mnn::kernels::Isa::Avx2 => unsafe { avx2(#[inline(always)] || $body) },
+                $crate::mnn::kernels::Isa::Avx2 => unsafe {
+                    avx2(
+                        #[inline(always)]
+                        || $body,
+                    )
+                },
                 $crate::mnn::kernels::Isa::Portable => $body,
             }
         }

@@ -15,9 +15,9 @@
 //! coefficients a with `lr_memory` and are clipped to [0, 1]; then W and Q are
 //! projected onto the spectral-norm constraint.
 
+use super::kernels::with_isa;
 use super::{Mnn, Optimizer, ParamSet};
 use crate::error::{check_finite, Error, Result};
-use super::kernels::with_isa;
 use crate::linalg::{gemv_t, ger};
 
 /// Checks that `segments` are positive and sum to `total`.
