@@ -11,7 +11,7 @@ weights, and times single inference steps.
 With ``--reference DIR`` (a ``python/`` directory holding another build of
 the package with its compiled extension): runs the same workloads under that
 build and under this checkout's ``python/``, each in its own subprocess,
-alternating, ``--repeats`` times; prints for every figure the minimum and
+alternating, ``--repeats`` times; prints for every figure the best and the
 median of both builds and the ratio of the medians, and checks that both
 builds produce bit-identical weights, losses and predictions.
 """
@@ -134,7 +134,7 @@ def compare(reference: pathlib.Path, repeats: int, inner: int) -> bool:
     print(f"11-100-3 SN-MNN (gamma=1, exact), one epoch of {T} samples, multi-step K = {WINDOW}; "
           f"{repeats} alternating runs per build, best of {inner} within each")
     print(f"  new:       {new_path}\n  reference: {reference}")
-    print(f"  {'figure':16s} {'unit':10s} {'new min':>12s} {'new median':>12s} {'ref min':>12s} "
+    print(f"  {'figure':16s} {'unit':10s} {'new best':>12s} {'new median':>12s} {'ref best':>12s} "
           f"{'ref median':>12s} {'ratio':>7s}  bits")
     identical = True
     for name in runs["new"][0]["times"]:

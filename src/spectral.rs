@@ -72,8 +72,8 @@ impl PowerIteration {
     /// matrices: each sees the same operations as in `estimate`, so the
     /// results are the same.
     #[inline(always)]
-    pub(crate) fn step_v(&mut self, w: &DMatrix<f64>) {
-        linalg::gemv_t(self.v.as_mut_slice(), w.as_slice(), self.u.as_slice());
+    pub(crate) fn step_v(&mut self, isa: kernels::Isa, w: &DMatrix<f64>) {
+        kernels::gemv_t(isa, self.v.as_mut_slice(), w.as_slice(), self.u.as_slice());
     }
 
     /// Quarter 2: v normalised.

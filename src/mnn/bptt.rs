@@ -70,12 +70,12 @@
 
 use nalgebra::DVector;
 
-use super::kernels::with_isa;
+use super::kernels::{gemv_t, with_isa};
 use super::optim::{Optimizer, ParamSet};
 use super::train::{check_rows, validate_segments};
 use super::{Mnn, State};
 use crate::error::{Error, Result};
-use crate::linalg::{copy, dot, gemv_t, ger};
+use crate::linalg::{copy, dot, ger};
 
 /// The affine feedback of outputs into inputs (see the module docs).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -439,13 +439,13 @@ impl Mnn {
                 else {
                     continue;
                 };
-                gemv_t(g.as_mut_slice(), layer.q.as_slice(), d.as_slice());
+                gemv_t(self.isa, g.as_mut_slice(), layer.q.as_slice(), d.as_slice());
                 for (g, &c) in g.iter_mut().zip(crl.iter()) {
                     *g += c;
                 }
                 if l >= 2 {
                     if let Some(dn) = lo.last_mut() {
-                        gemv_t(dn.as_mut_slice(), layer.w.as_slice(), d.as_slice());
+                        gemv_t(self.isa, dn.as_mut_slice(), layer.w.as_slice(), d.as_slice());
                         for ((dv, &c), &n) in dn.iter_mut().zip(cpl.iter()).zip(inp.iter()) {
                             *dv = (*dv + c) * (1.0 - n * n);
                         }

@@ -167,6 +167,73 @@ pub(crate) fn affine(
     }
 }
 
+/// y = W^T x, with W (rows x cols) column-major, y (cols), x (rows): the
+/// results of [`linalg::gemv_t`] bit for bit, four columns at a time in
+/// AVX2 code when `isa` allows (each column's four partial sums in one
+/// vector, as [`linalg::dot`] keeps them; x loaded once for four columns).
+#[inline(always)]
+pub(crate) fn gemv_t(isa: Isa, y: &mut [f64], w: &[f64], x: &[f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx2 && x.len() > 4 {
+        // SAFETY: `Isa::Avx2` is only chosen when the CPU runs AVX2.
+        return unsafe { gemv_t_avx2(y, w, x) };
+    }
+    let _ = isa;
+    linalg::gemv_t(y, w, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gemv_t_avx2(y: &mut [f64], w: &[f64], x: &[f64]) {
+    use std::arch::x86_64::{
+        __m256d, _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_setzero_pd,
+        _mm256_storeu_pd,
+    };
+    let rows = x.len();
+    if rows == 0 {
+        return linalg::gemv_t(y, w, x);
+    }
+    let cols = y.len().min(w.len() / rows);
+    let chunks = rows / 4;
+    let mut j = 0;
+    while j + 4 <= cols {
+        let mut acc: [__m256d; 4] = [_mm256_setzero_pd(); 4];
+        for i in 0..chunks {
+            // SAFETY: 4 i + 3 < rows = x.len(), and column j + c < cols
+            // spans (j + c) rows .. (j + c + 1) rows <= cols rows <= w.len().
+            unsafe {
+                let xv = _mm256_loadu_pd(x.as_ptr().add(4 * i));
+                for (c, a) in acc.iter_mut().enumerate() {
+                    let wv = _mm256_loadu_pd(w.as_ptr().add((j + c) * rows + 4 * i));
+                    *a = _mm256_add_pd(*a, _mm256_mul_pd(wv, xv));
+                }
+            }
+        }
+        for (c, a) in acc.iter().enumerate() {
+            let mut l = [0.0f64; 4];
+            // SAFETY: `l` holds four f64.
+            unsafe { _mm256_storeu_pd(l.as_mut_ptr(), *a) };
+            let col = w.get((j + c) * rows..(j + c + 1) * rows).unwrap_or(&[]);
+            let mut tail = 0.0;
+            for (wi, xi) in col.iter().zip(x).skip(4 * chunks) {
+                tail += wi * xi;
+            }
+            if let Some(yj) = y.get_mut(j + c) {
+                *yj = (l[0] + l[1]) + (l[2] + l[3]) + tail;
+            }
+        }
+        j += 4;
+    }
+    for (yj, col) in y
+        .iter_mut()
+        .zip(w.chunks_exact(rows))
+        .take(cols)
+        .skip(j)
+    {
+        *yj = linalg::dot(col, x);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -196,7 +263,13 @@ mod tests {
             let x: Vec<f64> = (0..c).map(|_| rng.normal()).collect();
             let m: Vec<f64> = (0..c).map(|_| rng.normal()).collect();
             let b: Vec<f64> = (0..r).map(|_| rng.normal()).collect();
+            let u: Vec<f64> = (0..r).map(|_| rng.normal() * 1e-3).collect();
             for isa in Isa::available() {
+                let mut want = vec![0.0; c];
+                linalg::gemv_t(&mut want, &w, &u);
+                let mut got = vec![f64::NAN; c];
+                gemv_t(isa, &mut got, &w, &u);
+                assert_eq!(bits(&got), bits(&want), "gemv_t {r}x{c} {isa:?}");
                 let mut want = b.clone();
                 linalg::gemv_add(&mut want, &w, &x);
                 linalg::gemv_add(&mut want, &q, &m);

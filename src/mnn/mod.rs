@@ -322,11 +322,11 @@ impl Mnn {
         // dependent operations (reductions, square roots, divisions) overlap
         // the others'; each matrix sees the same operations as in `project`
         if let Some(s) = self.target_norm {
-            let mode = self.cfg.norm;
+            let (mode, isa) = (self.cfg.norm, self.isa);
             for _ in 0..iterations.max(1) {
                 for l in self.layers.iter_mut() {
-                    l.pi_w.step_v(&l.w);
-                    l.pi_q.step_v(&l.q);
+                    l.pi_w.step_v(isa, &l.w);
+                    l.pi_q.step_v(isa, &l.q);
                 }
                 for l in self.layers.iter_mut() {
                     l.pi_w.step_norm_v();

@@ -15,10 +15,10 @@
 //! coefficients a with `lr_memory` and are clipped to [0, 1]; then W and Q are
 //! projected onto the spectral-norm constraint.
 
-use super::kernels::with_isa;
+use super::kernels::{gemv_t, with_isa};
 use super::{Mnn, Optimizer, ParamSet};
 use crate::error::{check_finite, Error, Result};
-use crate::linalg::{gemv_t, ger};
+use crate::linalg::ger;
 
 /// Checks that `segments` are positive and sum to `total`.
 pub fn validate_segments(segments: &[usize], total: usize) -> Result<()> {
@@ -89,7 +89,7 @@ impl Mnn {
             ) else {
                 continue;
             };
-            gemv_t(d.as_mut_slice(), next.w.as_slice(), d_next.as_slice());
+            gemv_t(self.isa, d.as_mut_slice(), next.w.as_slice(), d_next.as_slice());
             for (d, &n) in d.as_mut_slice().iter_mut().zip(n.as_slice()) {
                 *d *= 1.0 - n * n;
             }
@@ -101,7 +101,7 @@ impl Mnn {
             .zip(&self.layers)
             .zip(&self.delta)
         {
-            gemv_t(g.as_mut_slice(), layer.q.as_slice(), d.as_slice());
+            gemv_t(self.isa, g.as_mut_slice(), layer.q.as_slice(), d.as_slice());
         }
         sq
     }
