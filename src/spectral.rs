@@ -53,6 +53,7 @@ impl PowerIteration {
             linalg::gemv_t(self.v.as_mut_slice(), w.as_slice(), self.u.as_slice());
             normalize(self.v.as_mut_slice(), EPS);
             kernels::affine(
+                kernels::Isa::Portable,
                 self.wv.as_mut_slice(),
                 None,
                 w.as_slice(),
@@ -84,8 +85,9 @@ impl PowerIteration {
 
     /// Quarter 3: u = W v.
     #[inline(always)]
-    pub(crate) fn step_u(&mut self, w: &DMatrix<f64>) {
+    pub(crate) fn step_u(&mut self, isa: kernels::Isa, w: &DMatrix<f64>) {
         kernels::affine(
+            isa,
             self.wv.as_mut_slice(),
             None,
             w.as_slice(),

@@ -75,7 +75,7 @@ use super::optim::{Optimizer, ParamSet};
 use super::train::{check_rows, validate_segments};
 use super::{Mnn, State};
 use crate::error::{Error, Result};
-use crate::linalg::{copy, dot, ger};
+use crate::linalg::{copy, dot};
 
 /// The affine feedback of outputs into inputs (see the module docs).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -428,8 +428,8 @@ impl Mnn {
                     grad.q.get_mut(l - 1),
                     grad.b.get_mut(l - 1),
                 ) {
-                    ger(gw.as_mut_slice(), 1.0, d.as_slice(), inp.as_slice());
-                    ger(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
+                    crate::linalg::ger(gw.as_mut_slice(), 1.0, d.as_slice(), inp.as_slice());
+                    crate::linalg::ger(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
                     for (g, &dv) in gb.iter_mut().zip(d.iter()) {
                         *g += dv;
                     }
@@ -445,7 +445,12 @@ impl Mnn {
                 }
                 if l >= 2 {
                     if let Some(dn) = lo.last_mut() {
-                        gemv_t(self.isa, dn.as_mut_slice(), layer.w.as_slice(), d.as_slice());
+                        gemv_t(
+                            self.isa,
+                            dn.as_mut_slice(),
+                            layer.w.as_slice(),
+                            d.as_slice(),
+                        );
                         for ((dv, &c), &n) in dn.iter_mut().zip(cpl.iter()).zip(inp.iter()) {
                             *dv = (*dv + c) * (1.0 - n * n);
                         }

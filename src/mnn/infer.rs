@@ -9,7 +9,7 @@
 use nalgebra::DVector;
 
 use super::activation::tanh_inplace;
-use super::kernels::{affine, with_isa};
+use super::kernels::{affine, with_isa, Isa};
 use super::train::{check_rows, validate_segments};
 use super::{Layer, Mnn, State};
 use crate::error::{check_finite, Error, Result};
@@ -23,6 +23,7 @@ use crate::linalg::copy;
 /// line up are skipped rather than indexed.
 #[inline(always)]
 fn forward_parts(
+    isa: Isa,
     layers: &[Layer],
     a: &[DVector<f64>],
     c: &DVector<f64>,
@@ -66,6 +67,7 @@ fn forward_parts(
         };
         let out = out.as_mut_slice();
         affine(
+            isa,
             out,
             Some(layer.b.as_slice()),
             layer.w.as_slice(),
@@ -111,6 +113,7 @@ impl Mnn {
     #[inline(always)]
     pub(crate) fn forward(&mut self) {
         forward_parts(
+            self.isa,
             &self.layers,
             &self.a,
             &self.c,
@@ -125,6 +128,7 @@ impl Mnn {
     #[inline(always)]
     fn forward_on(&self, st: &mut State, x: &[f64]) {
         forward_parts(
+            self.isa,
             &self.layers,
             &self.a,
             &self.c,

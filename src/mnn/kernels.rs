@@ -127,8 +127,11 @@ fn affine_block<const B: usize>(
 /// Each entry is summed in the order of [`linalg::copy`] of `init` (or
 /// zeros) followed by [`linalg::gemv_add`] of W x and then of Q r: the
 /// initial value, then the columns of W, then those of Q, left to right.
+///
+/// With `isa` AVX2, two to four rows run as one vector per column.
 #[inline(always)]
 pub(crate) fn affine(
+    isa: Isa,
     out: &mut [f64],
     init: Option<&[f64]>,
     w: &[f64],
@@ -136,6 +139,17 @@ pub(crate) fn affine(
     q: Option<(&[f64], &[f64])>,
 ) {
     let rows = out.len();
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx2
+        && (2..=4).contains(&rows)
+        && w.len() >= rows * x.len()
+        && init.is_none_or(|b| b.len() >= rows)
+        && q.is_none_or(|(q, r)| q.len() >= rows * r.len())
+    {
+        // SAFETY: AVX2 was detected (`Isa::Avx2`); lengths checked above.
+        return unsafe { affine_small_avx2(out, init, w, x, q) };
+    }
+    let _ = isa;
     if rows <= 4 {
         // few rows (an output layer): the sums stay in registers already
         match init {
@@ -167,6 +181,57 @@ pub(crate) fn affine(
     }
 }
 
+/// The lanes of a vector that hold `rows` (2 to 4) values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn row_mask(rows: usize) -> std::arch::x86_64::__m256i {
+    let lane = |i: usize| if i < rows { -1i64 } else { 0 };
+    std::arch::x86_64::_mm256_setr_epi64x(lane(0), lane(1), lane(2), lane(3))
+}
+
+/// [`affine`] for 2 to 4 rows: the rows' sums in one vector, each lane
+/// summed in the order of [`linalg::gemv_add`]. The caller checks that
+/// `init` has `rows` values and W, Q `rows` per column of x, r.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn affine_small_avx2(
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    w: &[f64],
+    x: &[f64],
+    q: Option<(&[f64], &[f64])>,
+) {
+    use std::arch::x86_64::{
+        _mm256_add_pd, _mm256_maskload_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setzero_pd,
+        _mm256_storeu_pd,
+    };
+    let rows = out.len();
+    let mask = row_mask(rows);
+    // SAFETY (all loads and stores): masked to `rows` lanes, within `out`,
+    // `init` and the first rows * x.len() (rows * r.len()) values of W (Q),
+    // as the caller checked.
+    let mut acc = match init {
+        Some(b) => unsafe { _mm256_maskload_pd(b.as_ptr(), mask) },
+        None => _mm256_setzero_pd(),
+    };
+    for (j, &xj) in x.iter().enumerate() {
+        let col = unsafe { _mm256_maskload_pd(w.as_ptr().add(j * rows), mask) };
+        acc = _mm256_add_pd(acc, _mm256_mul_pd(col, _mm256_set1_pd(xj)));
+    }
+    if let Some((q, r)) = q {
+        for (j, &rj) in r.iter().enumerate() {
+            let col = unsafe { _mm256_maskload_pd(q.as_ptr().add(j * rows), mask) };
+            acc = _mm256_add_pd(acc, _mm256_mul_pd(col, _mm256_set1_pd(rj)));
+        }
+    }
+    // a plain store and a copy: a masked store would not forward to the
+    // loads that read `out` next
+    let mut lanes = [0.0f64; 4];
+    // SAFETY: `lanes` holds four f64.
+    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), acc) };
+    linalg::copy(out, &lanes);
+}
+
 /// y = W^T x, with W (rows x cols) column-major, y (cols), x (rows): the
 /// results of [`linalg::gemv_t`] bit for bit, four columns at a time in
 /// AVX2 code when `isa` allows (each column's four partial sums in one
@@ -186,8 +251,7 @@ pub(crate) fn gemv_t(isa: Isa, y: &mut [f64], w: &[f64], x: &[f64]) {
 #[target_feature(enable = "avx2")]
 fn gemv_t_avx2(y: &mut [f64], w: &[f64], x: &[f64]) {
     use std::arch::x86_64::{
-        __m256d, _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_setzero_pd,
-        _mm256_storeu_pd,
+        __m256d, _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_setzero_pd, _mm256_storeu_pd,
     };
     let rows = x.len();
     if rows == 0 {
@@ -224,12 +288,7 @@ fn gemv_t_avx2(y: &mut [f64], w: &[f64], x: &[f64]) {
         }
         j += 4;
     }
-    for (yj, col) in y
-        .iter_mut()
-        .zip(w.chunks_exact(rows))
-        .take(cols)
-        .skip(j)
-    {
+    for (yj, col) in y.iter_mut().zip(w.chunks_exact(rows)).take(cols).skip(j) {
         *yj = linalg::dot(col, x);
     }
 }
@@ -274,11 +333,11 @@ mod tests {
                 linalg::gemv_add(&mut want, &w, &x);
                 linalg::gemv_add(&mut want, &q, &m);
                 let mut got = vec![f64::NAN; r];
-                with_isa!(isa, affine(&mut got, Some(&b), &w, &x, Some((&q, &m))));
+                with_isa!(isa, affine(isa, &mut got, Some(&b), &w, &x, Some((&q, &m))));
                 assert_eq!(bits(&got), bits(&want), "affine {r}x{c} {isa:?}");
                 let mut want = vec![0.0; r];
                 linalg::gemv_add(&mut want, &w, &x);
-                with_isa!(isa, affine(&mut got, None, &w, &x, None));
+                with_isa!(isa, affine(isa, &mut got, None, &w, &x, None));
                 assert_eq!(bits(&got), bits(&want), "gemv {r}x{c} {isa:?}");
             }
         }
@@ -289,13 +348,17 @@ mod tests {
         // 0.0 + (-0.0) = +0.0: the zero start of a product is kept
         let w = [-0.0; 40];
         let x = [1.0; 4];
-        let mut got = [f64::NAN; 10];
-        affine(&mut got, None, &w, &x, None);
-        let mut want = [0.0; 10];
-        linalg::gemv_add(&mut want, &w, &x);
-        assert_eq!(bits(&got), bits(&want));
-        let b = [-0.0; 10];
-        affine(&mut got, Some(&b), &w, &x, None);
-        assert!(got.iter().all(|v| v.is_sign_negative()));
+        for isa in Isa::available() {
+            for rows in [10, 3] {
+                let mut got = vec![f64::NAN; rows];
+                affine(isa, &mut got, None, &w[..rows * 4], &x, None);
+                let mut want = vec![0.0; rows];
+                linalg::gemv_add(&mut want, &w[..rows * 4], &x);
+                assert_eq!(bits(&got), bits(&want));
+                let b = vec![-0.0; rows];
+                affine(isa, &mut got, Some(&b), &w[..rows * 4], &x, None);
+                assert!(got.iter().all(|v| v.is_sign_negative()));
+            }
+        }
     }
 }

@@ -333,8 +333,8 @@ impl Mnn {
                     l.pi_q.step_norm_v();
                 }
                 for l in self.layers.iter_mut() {
-                    l.pi_w.step_u(&l.w);
-                    l.pi_q.step_u(&l.q);
+                    l.pi_w.step_u(isa, &l.w);
+                    l.pi_q.step_u(isa, &l.q);
                 }
                 for l in self.layers.iter_mut() {
                     l.pi_w.step_norm_u();

@@ -449,7 +449,6 @@ impl Mnn {
     /// (the gradients of `update`, as arrays).
     #[inline(always)]
     pub(crate) fn one_step_gradient(&self, g: &mut ParamSet) {
-        use crate::linalg::ger;
         let st = &self.state;
         for (l, d) in self.delta.iter().enumerate() {
             let (Some(gw), Some(gq), Some(gb), Some(input), Some(mem)) = (
@@ -463,8 +462,8 @@ impl Mnn {
             };
             gw.fill(0.0);
             gq.fill(0.0);
-            ger(gw.as_mut_slice(), 1.0, d.as_slice(), input.as_slice());
-            ger(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
+            crate::linalg::ger(gw.as_mut_slice(), 1.0, d.as_slice(), input.as_slice());
+            crate::linalg::ger(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
             gb.copy_from(d);
         }
         for ((ga, gm), dm) in g.a.iter_mut().zip(&self.gmem).zip(&st.dmem) {

@@ -18,7 +18,6 @@
 use super::kernels::{gemv_t, with_isa};
 use super::{Mnn, Optimizer, ParamSet};
 use crate::error::{check_finite, Error, Result};
-use crate::linalg::ger;
 
 /// Checks that `segments` are positive and sum to `total`.
 pub fn validate_segments(segments: &[usize], total: usize) -> Result<()> {
@@ -89,7 +88,12 @@ impl Mnn {
             ) else {
                 continue;
             };
-            gemv_t(self.isa, d.as_mut_slice(), next.w.as_slice(), d_next.as_slice());
+            gemv_t(
+                self.isa,
+                d.as_mut_slice(),
+                next.w.as_slice(),
+                d_next.as_slice(),
+            );
             for (d, &n) in d.as_mut_slice().iter_mut().zip(n.as_slice()) {
                 *d *= 1.0 - n * n;
             }
@@ -128,8 +132,8 @@ impl Mnn {
             let (Some(input), Some(mem)) = (st.n.get(l), st.r.get(l)) else {
                 continue;
             };
-            ger(layer.w.as_mut_slice(), -lr, d.as_slice(), input.as_slice());
-            ger(layer.q.as_mut_slice(), -lr, d.as_slice(), mem.as_slice());
+            crate::linalg::ger(layer.w.as_mut_slice(), -lr, d.as_slice(), input.as_slice());
+            crate::linalg::ger(layer.q.as_mut_slice(), -lr, d.as_slice(), mem.as_slice());
             for (b, &di) in layer.b.as_mut_slice().iter_mut().zip(d.as_slice()) {
                 *b -= lr * di;
             }
