@@ -135,23 +135,24 @@ def compare(reference: pathlib.Path, repeats: int, inner: int) -> bool:
           f"{repeats} alternating runs per build, best of {inner} within each")
     print(f"  new:       {new_path}\n  reference: {reference}")
     print(f"  {'figure':16s} {'unit':10s} {'new best':>12s} {'new median':>12s} {'ref best':>12s} "
-          f"{'ref median':>12s} {'ratio':>7s}  bits")
+          f"{'ref median':>12s} {'median':>7s} {'best':>7s}  bits")
     identical = True
     for name in runs["new"][0]["times"]:
-        vals = {}
-        for label in runs:
-            vals[label] = [_figure(name, r["times"][name])[0] for r in runs[label]]
+        vals = {label: [_figure(name, r["times"][name])[0] for r in rs] for label, rs in runs.items()}
         unit = _figure(name, 1.0)[1]
         higher_better = unit == "samples/s"
         pick_best = max if higher_better else min
         med_new, med_ref = statistics.median(vals["new"]), statistics.median(vals["reference"])
         ratio = med_new / med_ref if higher_better else med_ref / med_new
+        b_new, b_ref = pick_best(vals["new"]), pick_best(vals["reference"])
+        ratio_best = b_new / b_ref if higher_better else b_ref / b_new
         same = {r["digests"][name] for r in runs["new"] + runs["reference"]}
         identical &= len(same) == 1
-        print(f"  {name:16s} {unit:10s} {pick_best(vals['new']):12,.3f} {med_new:12,.3f} "
-              f"{pick_best(vals['reference']):12,.3f} {med_ref:12,.3f} {ratio:6.2f}x  "
+        print(f"  {name:16s} {unit:10s} {b_new:12,.3f} {med_new:12,.3f} "
+              f"{b_ref:12,.3f} {med_ref:12,.3f} {ratio:6.2f}x {ratio_best:6.2f}x  "
               f"{'identical' if len(same) == 1 else 'DIFFERENT'}")
-    print("  (ratio: speed-up of the medians; 'bits': weights, losses and outputs of both builds)")
+    print("  (median, best: speed-up new / reference of the medians and of the best runs; "
+          "'bits': weights, losses and outputs of both builds)")
     return identical
 
 
@@ -181,7 +182,6 @@ def bench_multistep() -> None:
 def against_numpy() -> None:
     sys.path.insert(0, str(REPO / "tests"))
     from reference_mnn import ReferenceMNN
-
     from snmnn import SNMNN
 
     X, Y = _data(0)
