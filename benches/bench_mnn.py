@@ -170,7 +170,7 @@ def bench_multistep() -> None:
         times = {}
         for loss in ("one-step", "multi-step"):
             m = SNMNN(n_inputs=11, n_outputs=3, hidden=[100], gamma=1.0, seed=0)
-            kw = {"window": WINDOW, "feedback": FEEDBACK} if loss == "multi-step" else {}
+            kw: dict[str, Any] = {"window": WINDOW, "feedback": FEEDBACK} if loss == "multi-step" else {}
             t0 = time.perf_counter()
             m.fit(X, Y, epochs=1, lr=1e-4, lr_memory=1e-4, shuffle=False, loss=loss, optimizer=opt, **kw)
             times[loss] = time.perf_counter() - t0

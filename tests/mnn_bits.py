@@ -115,7 +115,7 @@ def main() -> None:
     args = ap.parse_args()
     import snmnn
 
-    res = stored(workloads(snmnn.SNMNN))
+    res: dict[str, Any] = stored(workloads(snmnn.SNMNN))
     np.savez_compressed(args.write, **res)
     print(f"{len(res)} arrays from {snmnn.__file__} -> {args.write}", file=sys.stderr)
 
