@@ -1,12 +1,13 @@
-//! The network's hot loops: a register-blocked form of
-//! [`crate::linalg::gemv_add`] that gives the same results bit for bit, and
-//! the run-time choice of the instruction set they are compiled for.
+//! The network's hot loops: forms of [`crate::linalg::gemv_add`] and
+//! [`crate::linalg::gemv_t`] that give the same results bit for bit, and the
+//! run-time choice of the instruction set they are compiled for.
 //!
 //! Every output value is computed by the same operations in the same order as
 //! in [`crate::linalg`]; only the order in which independent values are
-//! computed changes (rows in register blocks across all the columns of a
-//! matrix-vector product, instead of the whole output vector loaded and
-//! stored once per column). No fused multiply-add is used, so every
+//! computed changes: rows in register blocks across all the columns of a
+//! matrix-vector product (instead of the whole output vector loaded and
+//! stored once per column), two to four rows in one AVX2 vector, four
+//! columns of W^T x at a time. No fused multiply-add is used, so every
 //! instruction set gives the same bits ([`Isa`]).
 
 use crate::linalg;
