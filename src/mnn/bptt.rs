@@ -70,11 +70,12 @@
 
 use nalgebra::DVector;
 
+use super::kernels::{gemv_t, with_isa};
 use super::optim::{Optimizer, ParamSet};
 use super::train::{check_rows, validate_segments};
 use super::{Mnn, State};
 use crate::error::{Error, Result};
-use crate::linalg::{copy, dot, gemv_t, ger};
+use crate::linalg::{copy, dot};
 
 /// The affine feedback of outputs into inputs (see the module docs).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -427,8 +428,8 @@ impl Mnn {
                     grad.q.get_mut(l - 1),
                     grad.b.get_mut(l - 1),
                 ) {
-                    ger(gw.as_mut_slice(), 1.0, d.as_slice(), inp.as_slice());
-                    ger(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
+                    crate::linalg::ger(gw.as_mut_slice(), 1.0, d.as_slice(), inp.as_slice());
+                    crate::linalg::ger(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
                     for (g, &dv) in gb.iter_mut().zip(d.iter()) {
                         *g += dv;
                     }
@@ -438,13 +439,18 @@ impl Mnn {
                 else {
                     continue;
                 };
-                gemv_t(g.as_mut_slice(), layer.q.as_slice(), d.as_slice());
+                gemv_t(self.isa, g.as_mut_slice(), layer.q.as_slice(), d.as_slice());
                 for (g, &c) in g.iter_mut().zip(crl.iter()) {
                     *g += c;
                 }
                 if l >= 2 {
                     if let Some(dn) = lo.last_mut() {
-                        gemv_t(dn.as_mut_slice(), layer.w.as_slice(), d.as_slice());
+                        gemv_t(
+                            self.isa,
+                            dn.as_mut_slice(),
+                            layer.w.as_slice(),
+                            d.as_slice(),
+                        );
                         for ((dv, &c), &n) in dn.iter_mut().zip(cpl.iter()).zip(inp.iter()) {
                             *dv = (*dv + c) * (1.0 - n * n);
                         }
@@ -488,21 +494,10 @@ impl Mnn {
         }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn window_backward_avx2(&self, win: &mut Window, len: usize, fb: &Feedback) {
-        self.window_backward_impl(win, len, fb)
-    }
-
     /// [`Mnn::window_backward_impl`] in the fastest build this CPU runs
     /// (bit-identical results).
     pub(crate) fn window_backward(&self, win: &mut Window, len: usize, fb: &Feedback) {
-        #[cfg(target_arch = "x86_64")]
-        if self.simd {
-            // SAFETY: `simd` is only true when AVX2 was detected at run time.
-            return unsafe { self.window_backward_avx2(win, len, fb) };
-        }
-        self.window_backward_impl(win, len, fb)
+        with_isa!(self.isa, self.window_backward_impl(win, len, fb))
     }
 
     /// Advances `win.shadow` teacher-forced over rows `start..start + n`.

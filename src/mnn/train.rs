@@ -15,9 +15,9 @@
 //! coefficients a with `lr_memory` and are clipped to [0, 1]; then W and Q are
 //! projected onto the spectral-norm constraint.
 
+use super::kernels::{gemv_t, with_isa};
 use super::{Mnn, Optimizer, ParamSet};
 use crate::error::{check_finite, Error, Result};
-use crate::linalg::{gemv_t, ger};
 
 /// Checks that `segments` are positive and sum to `total`.
 pub fn validate_segments(segments: &[usize], total: usize) -> Result<()> {
@@ -88,7 +88,12 @@ impl Mnn {
             ) else {
                 continue;
             };
-            gemv_t(d.as_mut_slice(), next.w.as_slice(), d_next.as_slice());
+            gemv_t(
+                self.isa,
+                d.as_mut_slice(),
+                next.w.as_slice(),
+                d_next.as_slice(),
+            );
             for (d, &n) in d.as_mut_slice().iter_mut().zip(n.as_slice()) {
                 *d *= 1.0 - n * n;
             }
@@ -100,7 +105,7 @@ impl Mnn {
             .zip(&self.layers)
             .zip(&self.delta)
         {
-            gemv_t(g.as_mut_slice(), layer.q.as_slice(), d.as_slice());
+            gemv_t(self.isa, g.as_mut_slice(), layer.q.as_slice(), d.as_slice());
         }
         sq
     }
@@ -109,6 +114,13 @@ impl Mnn {
     /// projection of W and Q.
     #[inline(always)]
     pub(crate) fn update(&mut self, lr: f64, lr_memory: f64) {
+        self.update_plain(lr, lr_memory);
+        self.normalise(self.cfg.power_iterations);
+    }
+
+    /// The SGD step of [`Mnn::update`] without the projection.
+    #[inline(always)]
+    pub(crate) fn update_plain(&mut self, lr: f64, lr_memory: f64) {
         let st = &self.state;
         for (l, (layer, d)) in self
             .layers
@@ -120,8 +132,8 @@ impl Mnn {
             let (Some(input), Some(mem)) = (st.n.get(l), st.r.get(l)) else {
                 continue;
             };
-            ger(layer.w.as_mut_slice(), -lr, d.as_slice(), input.as_slice());
-            ger(layer.q.as_mut_slice(), -lr, d.as_slice(), mem.as_slice());
+            crate::linalg::ger(layer.w.as_mut_slice(), -lr, d.as_slice(), input.as_slice());
+            crate::linalg::ger(layer.q.as_mut_slice(), -lr, d.as_slice(), mem.as_slice());
             for (b, &di) in layer.b.as_mut_slice().iter_mut().zip(d.as_slice()) {
                 *b -= lr * di;
             }
@@ -162,7 +174,6 @@ impl Mnn {
                 }
             }
         }
-        self.normalise(self.cfg.power_iterations);
     }
 
     /// Forward, backward and (when the error is finite) the update for one
@@ -177,20 +188,9 @@ impl Mnn {
         sq
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn train_sample_avx2(&mut self, t: &[f64], lr: f64, lr_memory: f64) -> f64 {
-        self.train_sample_impl(t, lr, lr_memory)
-    }
-
     /// [`Mnn::train_sample_impl`] in the fastest build this CPU runs.
     pub(crate) fn train_sample(&mut self, t: &[f64], lr: f64, lr_memory: f64) -> f64 {
-        #[cfg(target_arch = "x86_64")]
-        if self.simd {
-            // SAFETY: `simd` is only true when AVX2 was detected at run time.
-            return unsafe { self.train_sample_avx2(t, lr, lr_memory) };
-        }
-        self.train_sample_impl(t, lr, lr_memory)
+        with_isa!(self.isa, self.train_sample_impl(t, lr, lr_memory))
     }
 
     /// One training epoch over row-major `x` (rows x N_0) and `y`
