@@ -324,3 +324,39 @@ def test_multi_step_training_option(flights: list[FlightLog]) -> None:
         Estimator(window=0)
     with pytest.raises(ValueError, match="optimizer"):
         Estimator(optimizer="rmsprop")
+
+
+@pytest.mark.parametrize("target", ["position", "delta"])
+@pytest.mark.parametrize("features", ["paper", "euler", "thrust"])
+def test_free_in_the_core_equals_stepping_bit_for_bit(target: str, features: str) -> None:
+    """Stepper.free runs the dead reckoning in the core (SNMNN.rollout); it gives the
+    bits of the per-sample Python loop it replaced (BaseStepper._free over _step)."""
+    from snmnn.contract import BaseStepper
+
+    logs = [snmnn.simulate(p, 30.0, seed=i) for i, p in enumerate(["random", "square", "circle"])]
+    est = snmnn.Estimator(hidden=[16], target=target, features=features, seed=1)
+    est.fit(logs[:2], epochs=2, progress=False)
+    fast, slow = est.stepper(logs[2]), est.stepper(logs[2])
+    n = len(fast)
+    for j0, j1 in ((0, n - 1), (100, 600), (n - 300, n - 1)):
+        got = fast.free(j0, j1)
+        slow.warm(j0 + 1)
+        want = BaseStepper._free(slow, j0, j1)
+        assert got.shape == (j1 - j0, 3)
+        assert np.array_equal(got, want)
+
+
+def test_rollout_checks_its_arguments() -> None:
+    net = snmnn.SNMNN(n_inputs=5, n_outputs=3, hidden=[4], seed=0)
+    ok = {"exo": np.zeros((4, 2)), "prev0": np.zeros(3), "x_mean": np.zeros(3), "x_std": np.ones(3),
+          "y_mean": np.zeros(3), "y_std": np.ones(3)}
+    assert net.rollout(**ok).shape == (4, 3)
+    with pytest.raises(ValueError, match=r"exo: expected shape \(T, 2\)"):
+        net.rollout(**{**ok, "exo": np.zeros((4, 3))})
+    with pytest.raises(ValueError, match=r"x_std: expected shape \(3,\)"):
+        net.rollout(**{**ok, "x_std": np.ones(2)})
+    with pytest.raises(ValueError, match="prev0"):
+        net.rollout(**{**ok, "prev0": np.array([0.0, np.nan, 0.0])})
+    with pytest.raises(ValueError, match="3 outputs"):
+        snmnn.SNMNN(n_inputs=5, n_outputs=2, hidden=[4]).rollout(
+            **{**ok, "exo": np.zeros((4, 2))})

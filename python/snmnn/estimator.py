@@ -100,6 +100,15 @@ class Stepper(BaseStepper):
         ys = self._net.step((x - self._xm) / self._xs)
         return self._out(prev, ys)
 
+    def _free(self, j0: int, j1: int) -> np.ndarray:
+        """Samples j0+1..j1 dead-reckoned in the core (:meth:`SNMNN.rollout`: the
+        arithmetic of :meth:`_step` per sample, the same bits, tested)."""
+        exo = (self._exo[j0 + 1 : j1 + 1] - self._xm[3:]) / self._xs[3:]
+        out = self._net.rollout(np.ascontiguousarray(exo), self.truth[j0], self._xm[:3], self._xs[:3],
+                                self._ym, self._ys, self._delta)
+        self._k = j1 + 1
+        return out
+
     def _warm(self, k: int) -> np.ndarray:
         """Teacher-forced samples 1..k-1, batched in the core (equal to stepping, tested)."""
         prev = self.truth[: k - 1]

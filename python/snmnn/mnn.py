@@ -448,6 +448,30 @@ class SNMNN(Persistent):
         """One streaming step: x (n_inputs,) float64 -> y (n_outputs,)."""
         return self._net.step(x)
 
+    def rollout(self, exo: np.ndarray, prev0: np.ndarray, x_mean: np.ndarray, x_std: np.ndarray,
+                y_mean: np.ndarray, y_std: np.ndarray, delta: bool = False) -> np.ndarray:
+        """Dead reckoning of a position estimator, continuing from the memory.
+
+        For a network whose first three inputs are the previous position and
+        whose three outputs are the next one (or its change), all standardised:
+        row k's input is ``(p - x_mean) / x_std`` of the previous position p,
+        then ``exo[k]``; the next position is ``y * y_std + y_mean`` (``delta``:
+        p plus that). The same bits as that loop of :meth:`step` calls written
+        in Python, run in the core with the GIL released. Leaves the memory at
+        the end.
+
+        Args:
+            exo: (T, n_inputs - 3) float64, the standardised other inputs.
+            prev0: (3,) the position before row 0.
+            x_mean, x_std: (3,) standardisation of the position inputs.
+            y_mean, y_std: (3,) standardisation of the outputs.
+            delta: the outputs are position changes.
+
+        Returns:
+            (T, 3) positions.
+        """
+        return self._net.rollout(exo, prev0, x_mean, x_std, y_mean, y_std, bool(delta))
+
     # -- inspection --------------------------------------------------------
     def spectral_norms(self) -> dict[str, float]:
         """Exact spectral norms (SVD) of every W^l and Q^l, keyed W1, Q1, ..."""

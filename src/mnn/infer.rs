@@ -195,6 +195,68 @@ impl Mnn {
         Ok(mem.y.as_slice())
     }
 
+    /// Dead reckoning of a 3-D position estimator on the caller's memory,
+    /// continuing from it: row k of `exo` (rows x (N_0 - 3), already
+    /// standardised) follows the previous position standardised as
+    /// `(p - x_mean) / x_std` in the input, and the output `y * y_std +
+    /// y_mean` is the next position (`delta`: the change, added to the
+    /// previous position). Starts from `prev0`; returns rows x 3, row-major.
+    /// Each step is [`Mnn::step_in`] with the arithmetic of stepping from
+    /// Python one sample at a time (the same bits), without the calls.
+    #[allow(clippy::too_many_arguments)]
+    pub fn rollout_in(
+        &self,
+        mem: &mut State,
+        exo: &[f64],
+        rows: usize,
+        prev0: &[f64],
+        scale: &RolloutScale,
+        delta: bool,
+    ) -> Result<Vec<f64>> {
+        let n_in = self.cfg.n_inputs;
+        if self.cfg.n_outputs != 3 || n_in < 3 {
+            return Err(Error::invalid(
+                "rollout",
+                format!(
+                    "needs a network with 3 outputs and at least 3 inputs (the position), got {} -> {}",
+                    n_in, self.cfg.n_outputs
+                ),
+            ));
+        }
+        check_rows("exo", exo, rows, n_in - 3)?;
+        for (name, v) in [
+            ("prev0", prev0),
+            ("x_mean", &scale.x_mean[..]),
+            ("x_std", &scale.x_std[..]),
+            ("y_mean", &scale.y_mean[..]),
+            ("y_std", &scale.y_std[..]),
+        ] {
+            if v.len() != 3 {
+                return Err(Error::shape(name, "(3,)", format!("({},)", v.len())));
+            }
+            check_finite(name, v)?;
+        }
+        self.check_memory(mem)?;
+        let mut out = vec![0.0; rows * 3];
+        let mut x = vec![0.0; n_in];
+        let mut prev = [prev0[0], prev0[1], prev0[2]];
+        for k in 0..rows {
+            for i in 0..3 {
+                x[i] = (prev[i] - scale.x_mean[i]) / scale.x_std[i];
+            }
+            x[3..].copy_from_slice(&exo[k * (n_in - 3)..(k + 1) * (n_in - 3)]);
+            check_finite("x", &x)?;
+            self.forward_on_fast(mem, &x);
+            let ys = mem.y.as_slice();
+            for i in 0..3 {
+                let y = ys[i] * scale.y_std[i] + scale.y_mean[i];
+                prev[i] = if delta { prev[i] + y } else { y };
+            }
+            out[k * 3..(k + 1) * 3].copy_from_slice(&prev);
+        }
+        Ok(out)
+    }
+
     fn check_input(&self, x: &[f64]) -> Result<()> {
         if x.len() != self.cfg.n_inputs {
             return Err(Error::shape(
@@ -255,4 +317,18 @@ impl Mnn {
             }
         }
     }
+}
+
+/// The standardisation around [`Mnn::rollout_in`]: the position's input
+/// columns (x) and the outputs (y), each (3,).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RolloutScale {
+    /// Means of the three position input columns.
+    pub x_mean: [f64; 3],
+    /// Standard deviations of the three position input columns.
+    pub x_std: [f64; 3],
+    /// Means of the three outputs.
+    pub y_mean: [f64; 3],
+    /// Standard deviations of the three outputs.
+    pub y_std: [f64; 3],
 }

@@ -30,6 +30,7 @@ pub use crate::spectral::NormMode;
 use crate::spectral::{self, PowerIteration};
 
 pub use bptt::Feedback;
+pub use infer::RolloutScale;
 pub use optim::{AdamConfig, AdamState, Optimizer, ParamSet};
 pub use params::Params;
 

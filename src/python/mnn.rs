@@ -34,7 +34,8 @@ use super::errors::{
     usize_list_arg,
 };
 use crate::mnn::{
-    AdamConfig, AdamState, Feedback, Mnn, MnnConfig, NormMode, Optimizer, ParamSet, Params, State,
+    AdamConfig, AdamState, Feedback, Mnn, MnnConfig, NormMode, Optimizer, ParamSet, Params,
+    RolloutScale, State,
 };
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -614,6 +615,51 @@ impl PyMnn {
             Err(TryLockError::WouldBlock) => py.detach(clear).map_err(|()| poisoned()),
             Err(TryLockError::Poisoned(_)) => Err(poisoned()),
         }
+    }
+
+    /// Dead reckoning of a position estimator from the streaming memory (which
+    /// it leaves at the end): row k's input is the previous position
+    /// standardised by x_mean, x_std (3,) followed by exo[k] (already
+    /// standardised), and its output times y_std plus y_mean (3,) is the next
+    /// position (delta: the change). Starts from prev0 (3,); returns (T, 3).
+    /// The same bits as calling step once per row from Python, with the GIL
+    /// released.
+    #[pyo3(signature = (exo, prev0, x_mean, x_std, y_mean, y_std, delta))]
+    #[allow(clippy::too_many_arguments)]
+    fn rollout<'py>(
+        &self,
+        py: Python<'py>,
+        exo: &Bound<'py, PyAny>,
+        prev0: &Bound<'py, PyAny>,
+        x_mean: &Bound<'py, PyAny>,
+        x_std: &Bound<'py, PyAny>,
+        y_mean: &Bound<'py, PyAny>,
+        y_std: &Bound<'py, PyAny>,
+        delta: bool,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let cfg = self.config_now(py)?;
+        let (xd, rows) = rows_of("exo", exo, cfg.n_inputs.saturating_sub(3))?;
+        let three = |name: &str, obj: &Bound<'py, PyAny>| -> PyResult<[f64; 3]> {
+            let v = f64_list_arg(name, obj)?;
+            <[f64; 3]>::try_from(v.as_slice()).map_err(|_| {
+                PyValueError::new_err(format!("{name}: expected shape (3,), got ({},)", v.len()))
+            })
+        };
+        let p0 = three("prev0", prev0)?;
+        let scale = RolloutScale {
+            x_mean: three("x_mean", x_mean)?,
+            x_std: three("x_std", x_std)?,
+            y_mean: three("y_mean", y_mean)?,
+            y_std: three("y_std", y_std)?,
+        };
+        let out = py
+            .detach(|| {
+                let net = self.net.read().map_err(|_| ())?;
+                let mut mem = self.memory.lock().map_err(|_| ())?;
+                Ok(net.rollout_in(&mut mem, &xd, rows, &p0, &scale, delta))
+            })
+            .map_err(|()| poisoned())??;
+        to_pyarray2(py, out, rows, 3)
     }
 
     /// One streaming step: x (n_inputs,) float64 -> y (n_outputs,).
