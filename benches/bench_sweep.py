@@ -1,6 +1,6 @@
 """gamma sweep on a thread pool of 1 and of 2 workers, this checkout and a reference build.
 
-Four sweep points (gammas 0.5, 1, 2, None; 11-100-3, 50 epochs) on six
+Four sweep points (by default gammas 0.5, 1, 2, None; ``--gammas``; 11-100-3, 50 epochs) on six
 simulated 60 s flights (3:2 split), once with ThreadPoolExecutor(1) and once
 with ThreadPoolExecutor(2). Each measurement is a fresh process with
 ``PYTHONPATH`` set to one build's ``python/`` directory, run from a scratch
@@ -40,7 +40,7 @@ workers = int(sys.argv[1])
 logs = [snmnn.simulate(p, 60.0, seed=i)
         for i, p in enumerate(["random", "random", "square", "circle", "random", "random"])]
 train, test = snmnn.split_flights(logs, ratio=(3, 2), seed=0)
-gammas = [0.5, 1.0, 2.0, None]
+gammas = [None if g == "None" else float(g) for g in sys.argv[2].split(",")]
 opts = {"epochs": 50, "windows": (2.0, 10.0), "progress": False, "fusion": False}
 with cf.ThreadPoolExecutor(max_workers=workers) as ex:
     t0 = time.perf_counter()
@@ -50,10 +50,10 @@ print(json.dumps({"wall": wall, "table": hashlib.sha256(res.to_csv().encode()).h
 """
 
 
-def measure(python_dir: Path, workers: int, scratch: Path) -> dict[str, float | str]:
+def measure(python_dir: Path, workers: int, scratch: Path, gammas: str) -> dict[str, float | str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(python_dir)
-    proc = subprocess.run([sys.executable, "-c", CHILD, str(workers)], cwd=scratch, env=env,
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(workers), gammas], cwd=scratch, env=env,
                           capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise SystemExit(f"sweep failed under {python_dir}:\n{proc.stderr[-3000:]}")
@@ -70,6 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference", default=os.environ.get("SNMNN_REFERENCE"),
                     help="python/ directory of the reference build (default $SNMNN_REFERENCE)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--gammas", default="0.5,1,2,None",
+                    help="the sweep's points (None: the plain MNN, which trains in about 55 %% of "
+                         "an SN-MNN point's time, so these four cannot split evenly over 2 workers: "
+                         "at best 1.80x; 0.5,1,2,4 split evenly)")
     # run by bench.py, the command line holds bench.py's own arguments: leave them
     args, _ = ap.parse_known_args(argv)
     builds = {"new": NEW}
@@ -84,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.repeats):
             for workers in (1, 2):
                 for label, where in builds.items():
-                    r = measure(where, workers, Path(tmp))
+                    r = measure(where, workers, Path(tmp), args.gammas)
                     walls.setdefault((label, workers), []).append(float(r["wall"]))
                     tables.add(str(r["table"]))
     print(f"sweep of 4 points, 50 epochs, 4 training flights, {os.cpu_count()} cores; "
