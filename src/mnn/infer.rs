@@ -203,7 +203,6 @@ impl Mnn {
     /// previous position). Starts from `prev0`; returns rows x 3, row-major.
     /// Each step is [`Mnn::step_in`] with the arithmetic of stepping from
     /// Python one sample at a time (the same bits), without the calls.
-    #[allow(clippy::too_many_arguments)]
     pub fn rollout_in(
         &self,
         mem: &mut State,
@@ -224,6 +223,9 @@ impl Mnn {
             ));
         }
         check_rows("exo", exo, rows, n_in - 3)?;
+        if prev0.len() != 3 {
+            return Err(Error::shape("prev0", "(3,)", format!("({},)", prev0.len())));
+        }
         for (name, v) in [
             ("prev0", prev0),
             ("x_mean", &scale.x_mean[..]),
@@ -231,9 +233,6 @@ impl Mnn {
             ("y_mean", &scale.y_mean[..]),
             ("y_std", &scale.y_std[..]),
         ] {
-            if v.len() != 3 {
-                return Err(Error::shape(name, "(3,)", format!("({},)", v.len())));
-            }
             check_finite(name, v)?;
         }
         self.check_memory(mem)?;

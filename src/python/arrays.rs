@@ -6,20 +6,11 @@
 use std::borrow::Cow;
 
 use numpy::ndarray::Array2;
-use numpy::{AllowTypeChange, IntoPyArray, PyArray2, PyArrayLikeDyn, PyUntypedArrayMethods};
+use numpy::{AllowTypeChange, IntoPyArray, PyArray2, PyArrayLikeDyn};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-fn describe(obj: &Bound<'_, PyAny>) -> String {
-    if let Ok(arr) = obj.cast::<numpy::PyUntypedArray>() {
-        format!("a {} array of shape {:?}", arr.dtype(), arr.shape())
-    } else {
-        obj.get_type()
-            .name()
-            .map(|n| n.to_string())
-            .unwrap_or_else(|_| "an object".into())
-    }
-}
+use super::errors::describe;
 
 /// A float64 view of an array-like argument (converted when it is not one).
 pub(super) type Float<'py> = PyArrayLikeDyn<'py, f64, AllowTypeChange>;

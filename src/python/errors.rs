@@ -6,6 +6,7 @@
 //! `OverflowError: int too big to convert`. The extractors below turn that
 //! into a ValueError that names the argument and its range.
 
+use numpy::PyUntypedArrayMethods;
 use pyo3::exceptions::{PyOverflowError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyString};
@@ -35,6 +36,16 @@ pub(crate) fn type_name(obj: &Bound<'_, PyAny>) -> String {
         .name()
         .map(|n| n.to_string())
         .unwrap_or_else(|_| "object".into())
+}
+
+/// `obj` for a shape or dtype message: "a float32 array of shape [3, 2]" for
+/// an array, its type name otherwise.
+pub(crate) fn describe(obj: &Bound<'_, PyAny>) -> String {
+    if let Ok(arr) = obj.cast::<numpy::PyUntypedArray>() {
+        format!("a {} array of shape {:?}", arr.dtype(), arr.shape())
+    } else {
+        type_name(obj)
+    }
 }
 
 /// `obj` for a message, shortened to 60 characters.

@@ -29,9 +29,10 @@ use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 
+use super::arrays::vector;
 use super::errors::{
-    f64_arg, f64_list_arg, opt_f64_arg, opt_usize_list_arg, type_name, u64_arg, usize_arg,
-    usize_list_arg,
+    describe, f64_arg, f64_list_arg, opt_f64_arg, opt_usize_list_arg, type_name, u64_arg,
+    usize_arg, usize_list_arg,
 };
 use crate::mnn::{
     AdamConfig, AdamState, Feedback, Mnn, MnnConfig, NormMode, Optimizer, ParamSet, Params,
@@ -62,15 +63,6 @@ fn rows_of(name: &str, arr: &Bound<'_, PyAny>, cols: usize) -> PyResult<(Vec<f64
     }
     let data: Vec<f64> = view.iter().copied().collect();
     Ok((data, rows))
-}
-
-fn describe(obj: &Bound<'_, PyAny>) -> String {
-    if let Ok(arr) = obj.cast::<numpy::PyUntypedArray>() {
-        let dtype = arr.dtype().to_string();
-        format!("a {dtype} array of shape {:?}", arr.shape())
-    } else {
-        type_name(obj)
-    }
 }
 
 fn to_pyarray2<'py>(
@@ -639,18 +631,12 @@ impl PyMnn {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let cfg = self.config_now(py)?;
         let (xd, rows) = rows_of("exo", exo, cfg.n_inputs.saturating_sub(3))?;
-        let three = |name: &str, obj: &Bound<'py, PyAny>| -> PyResult<[f64; 3]> {
-            let v = f64_list_arg(name, obj)?;
-            <[f64; 3]>::try_from(v.as_slice()).map_err(|_| {
-                PyValueError::new_err(format!("{name}: expected shape (3,), got ({},)", v.len()))
-            })
-        };
-        let p0 = three("prev0", prev0)?;
+        let p0 = vector::<3>("prev0", prev0)?;
         let scale = RolloutScale {
-            x_mean: three("x_mean", x_mean)?,
-            x_std: three("x_std", x_std)?,
-            y_mean: three("y_mean", y_mean)?,
-            y_std: three("y_std", y_std)?,
+            x_mean: vector::<3>("x_mean", x_mean)?,
+            x_std: vector::<3>("x_std", x_std)?,
+            y_mean: vector::<3>("y_mean", y_mean)?,
+            y_std: vector::<3>("y_std", y_std)?,
         };
         let out = py
             .detach(|| {

@@ -1,12 +1,13 @@
 //! Python bindings of the odometry filter (`snmnn._core.Odometry`).
 
 use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::PyReadonlyArray3;
 use numpy::{IntoPyArray, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2};
-use numpy::{PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
+use super::errors::describe;
 use crate::odometry::{DragModel, Matrix, Model, Noise, Odometry, Streams, Vector, N};
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -44,17 +45,6 @@ const NOISE_KEYS: [&str; 12] = [
     "baro",
     "velocity_prior",
 ];
-
-fn describe(obj: &Bound<'_, PyAny>) -> String {
-    if let Ok(arr) = obj.cast::<numpy::PyUntypedArray>() {
-        format!("a {} array of shape {:?}", arr.dtype(), arr.shape())
-    } else {
-        obj.get_type()
-            .name()
-            .map(|n| n.to_string())
-            .unwrap_or_else(|_| "an object".into())
-    }
-}
 
 fn number(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
     if v.is_instance_of::<pyo3::types::PyBool>() {
