@@ -103,6 +103,13 @@ def prepare_log(log: FlightLog, rate_hz: float) -> FlightLog:
     return res
 
 
+def check_omega_max(om: float | None) -> None:
+    """ValueError unless ``om`` (a loaded estimator's omega_max) is None or a positive
+    finite rev/min."""
+    if om is not None and not (np.isfinite(om) and om > 0):
+        raise ValueError(f"omega_max: must be a positive rev/min or absent, got {om!r}")
+
+
 def as_logs(logs: FlightLog | Iterable[FlightLog]) -> list[FlightLog]:
     """A FlightLog or an iterable of them as a non-empty list.
 

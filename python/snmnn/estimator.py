@@ -37,6 +37,7 @@ from snmnn.contract import (
     Stream,
     Track,
     as_logs,
+    check_omega_max,
     prepare_log,
     track_of,
 )
@@ -153,12 +154,6 @@ class NetStream(Stream):
         x = np.concatenate([prev, exo])
         y = self._ys.inverse(self._net.step(self._xs.transform(x)))
         return prev + y if self._delta else y
-
-
-def _check_omega_max(om: float | None) -> None:
-    """ValueError unless ``om`` is None or a positive finite rev/min."""
-    if om is not None and not (np.isfinite(om) and om > 0):
-        raise ValueError(f"omega_max: must be a positive rev/min or absent, got {om!r}")
 
 
 class Estimator(BaseEstimator):
@@ -388,7 +383,7 @@ class Estimator(BaseEstimator):
         if self.x_scaler is not None and self.y_scaler is not None:
             self.x_scaler.check("x_scaler", n)
             self.y_scaler.check("y_scaler", 3)
-        _check_omega_max(self.omega_max)
+        check_omega_max(self.omega_max)
 
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta: dict[str, Any] = {"config": self.config, "fitted": self.fitted,

@@ -60,7 +60,7 @@ import numpy as np
 from snmnn import _core
 from snmnn import features as featureset
 from snmnn.baselines import Physics, causal_velocity, velocity
-from snmnn.contract import BaseEstimator, BaseStepper, Stream, as_logs, prepare_log
+from snmnn.contract import BaseEstimator, BaseStepper, Stream, as_logs, check_omega_max, prepare_log
 from snmnn.literals import Norm
 from snmnn.mnn import SNMNN
 
@@ -582,9 +582,7 @@ class HybridEstimator(BaseEstimator):
                 v = getattr(ph, coef)
                 if not (isinstance(v, (int, float, np.integer, np.floating)) and np.isfinite(v)):
                     raise ValueError(f"{name}: {coef} must be a finite number, got {v!r}")
-        om = self.omega_max
-        if om is not None and not (np.isfinite(om) and om > 0):
-            raise ValueError(f"omega_max: must be a positive rev/min or absent, got {om!r}")
+        check_omega_max(self.omega_max)
 
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta: dict[str, Any] = {"config": self.config, "fitted": self.fitted,
