@@ -100,37 +100,7 @@ def calibrate_accuracy(estimator: BaseEstimator, logs: Sequence[FlightLog], *, w
     Raises:
         ValueError: no flight long enough for one window, or a bad quantile.
     """
-    if not (0.5 < quantile < 1.0):
-        raise ValueError(f"quantile: must be in (0.5, 1), got {quantile!r}")
-    teach_h, teach_v, taus, err_h, err_v = [], [], [], [], []
-    for log in logs:
-        st = estimator.stepper(log)
-        n = len(st)
-        rate = estimator.rate_hz
-        w = round(window_s * rate)
-        if n < w + 3:
-            continue
-        pos = st.warm(n)
-        d = pos - st.truth[1:]
-        teach_h.append(np.hypot(d[:, 0], d[:, 1]))
-        teach_v.append(np.abs(d[:, 2]))
-        for j0 in range(1, n - w - 1, max(1, round(every_s * rate))):
-            out = st.free(j0, j0 + w)
-            d = out - st.truth[j0 + 1: j0 + w + 1]
-            # the first free sample is still fed the true position (tau = 0)
-            taus.append(np.arange(w) / rate)
-            err_h.append(np.hypot(d[:, 0], d[:, 1]))
-            err_v.append(np.abs(d[:, 2]))
-    if not taus:
-        raise ValueError(f"calibrate_accuracy: no flight is longer than one {window_s} s window")
-    th, tv = np.concatenate(teach_h), np.concatenate(teach_v)
-    tau, eh, ev = np.concatenate(taus), np.concatenate(err_h), np.concatenate(err_v)
-    h0 = max(float(np.quantile(th, quantile)), 1e-3)
-    v0 = max(float(np.quantile(tv, quantile)), 1e-3)
-    return AccuracyModel(h0=h0, h_rate=_quantile_slope(tau, eh, h0, quantile),
-                         v0=v0, v_rate=_quantile_slope(tau, ev, v0, quantile),
-                         source=f"calibrated: q{quantile:g} of {len(taus)} outages of {window_s:g} s "
-                                f"on {len(logs)} flight(s)")
+    return calibrate_accuracies(estimator, logs, {window_s: every_s}, quantile=quantile)[window_s]
 
 
 def calibrate_accuracies(estimator: BaseEstimator, logs: Sequence[FlightLog],
