@@ -47,6 +47,7 @@ import numpy as np
 
 from snmnn.baselines import velocity
 from snmnn.features import rotation_matrices
+from snmnn.hybrid import smooth
 
 if TYPE_CHECKING:
     from snmnn.logs import FlightLog
@@ -95,17 +96,6 @@ def rotor_terms(rpm: np.ndarray, omega_max: float, omega_ref: float, drag_model:
     s = np.sum((w / omega_max) ** 2, axis=1)
     r = np.mean(w, axis=1) / omega_ref if drag_model == "rotor" else np.ones(w.shape[0])
     return s, r
-
-
-def _smooth(x: np.ndarray, n: int) -> np.ndarray:
-    """Centred moving average of width n along axis 0 (shrinking at the edges)."""
-    if n <= 1:
-        return x.copy()
-    c = np.cumsum(np.vstack([np.zeros((1,) + x.shape[1:]), x]), axis=0)
-    m = x.shape[0]
-    lo = np.clip(np.arange(m) - n // 2, 0, m)
-    hi = np.clip(np.arange(m) - n // 2 + n, 0, m)
-    return (c[hi] - c[lo]) / (hi - lo).reshape((-1,) + (1,) * (x.ndim - 1))
 
 
 def white_std(residuals: Sequence[np.ndarray], dts: Sequence[float], block_s: float = 4.0,
@@ -243,7 +233,7 @@ def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt:
         assert t is not None
         dt = float(np.median(np.diff(t)))
         n_smooth = max(1, round(smooth_s / dt))
-        v = _smooth(velocity(log), n_smooth)
+        v = smooth(velocity(log), n_smooth)
         a = np.gradient(v, t, axis=0)
         rot = rotation_matrices(s["quat"])  # type: ignore[arg-type]
         flights.append({"t": t, "dt": dt, "acc": s["acc"], "rpm": s["rpm"], "rot": rot, "v": v, "a": a,
@@ -328,7 +318,7 @@ def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt:
             o = (float(coefs[0][1]), float(coefs[1][1]))
             w = _wind_series(f, fb, r, k, o)
             w = np.where(np.isfinite(w), w, np.nanmean(w, axis=0))
-            w = _smooth(w, max(1, round(wind_smooth_s / f["dt"])))
+            w = smooth(w, max(1, round(wind_smooth_s / f["dt"])))
             series.append(w)
             wb = np.einsum("nji,nj->ni", f["rot"][:, :2, :], w)  # R^T [w; 0]
             for j in (0, 1):

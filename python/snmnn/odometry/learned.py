@@ -44,8 +44,9 @@ import numpy as np
 from snmnn.baselines import velocity
 from snmnn.estimator import prepare_log
 from snmnn.features import Scaler, rotation_matrices
+from snmnn.hybrid import smooth
 from snmnn.mnn import SNMNN
-from snmnn.odometry.fit import _smooth, native_streams, white_std
+from snmnn.odometry.fit import native_streams, white_std
 
 if TYPE_CHECKING:
     from snmnn.logs import FlightLog
@@ -102,7 +103,7 @@ def body_velocity(res: Any, smooth_s: float) -> np.ndarray:
     """(M, 3) body-frame velocity R^T v of a resampled log, m/s (the training target)."""
     t = np.asarray(res.t, dtype=np.float64)
     n = max(1, round(smooth_s / float(np.median(np.diff(t)))))
-    v = _smooth(velocity(res), n)
+    v = smooth(velocity(res), n)
     return np.einsum("nji,nj->ni", rotation_matrices(np.asarray(res.quat, dtype=np.float64)), v)
 
 
