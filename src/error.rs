@@ -58,3 +58,27 @@ pub fn check_finite(name: &str, values: &[f64]) -> Result<()> {
         None => Ok(()),
     }
 }
+
+/// Returns an error naming `name` unless `v` is finite and > 0.
+pub fn check_positive(name: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            name,
+            format!("must be positive and finite, got {v}"),
+        ))
+    }
+}
+
+/// Returns an error naming `name` unless `v` is finite and >= 0.
+pub fn check_non_negative(name: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            name,
+            format!("must be >= 0 and finite, got {v}"),
+        ))
+    }
+}

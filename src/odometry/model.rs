@@ -1,6 +1,6 @@
 //! The fitted coefficients and noise levels of the odometry filter.
 
-use crate::error::{Error, Result};
+use crate::error::{check_non_negative, check_positive, Error, Result};
 
 /// How the drag coefficient depends on the rotor speeds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -157,33 +157,11 @@ fn finite(name: &str, v: f64) -> Result<()> {
     }
 }
 
-fn non_negative(name: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            name,
-            format!("must be >= 0 and finite, got {v}"),
-        ))
-    }
-}
-
-fn positive(name: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            name,
-            format!("must be > 0 and finite, got {v}"),
-        ))
-    }
-}
-
 impl Model {
     /// Checks every field's domain; the error names the field.
     pub fn check(&self) -> Result<()> {
-        positive("omega_max", self.omega_max)?;
-        positive("omega_ref", self.omega_ref)?;
+        check_positive("omega_max", self.omega_max)?;
+        check_positive("omega_ref", self.omega_ref)?;
         for (name, v) in [
             ("drag_k[0]", self.drag_k[0]),
             ("drag_k[1]", self.drag_k[1]),
@@ -213,7 +191,7 @@ impl Model {
             ("noise.velocity_prior[1]", n.velocity_prior[1]),
             ("noise.velocity_prior[2]", n.velocity_prior[2]),
         ] {
-            non_negative(name, v)?;
+            check_non_negative(name, v)?;
         }
         if n.wind_tau.is_nan() || n.wind_tau <= 0.0 {
             return Err(Error::invalid(
@@ -227,7 +205,7 @@ impl Model {
             ("noise.thrust", n.thrust),
             ("noise.baro", n.baro),
         ] {
-            positive(name, v)?;
+            check_positive(name, v)?;
         }
         Ok(())
     }

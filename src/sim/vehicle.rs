@@ -3,7 +3,7 @@
 
 use nalgebra::Matrix4;
 
-use crate::error::{Error, Result};
+use crate::error::{check_non_negative, check_positive, Error, Result};
 
 /// Standard gravity, m/s^2.
 pub const GRAVITY: f64 = 9.80665;
@@ -91,43 +91,21 @@ impl Default for Vehicle {
     }
 }
 
-fn positive(name: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            name,
-            format!("must be positive and finite, got {v}"),
-        ))
-    }
-}
-
-fn non_negative(name: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            name,
-            format!("must be >= 0 and finite, got {v}"),
-        ))
-    }
-}
-
 impl Vehicle {
     /// Checks every parameter and that the vehicle can hover with margin.
     pub fn validate(&self) -> Result<()> {
-        positive("vehicle.mass", self.mass)?;
+        check_positive("vehicle.mass", self.mass)?;
         for (i, j) in self.inertia.iter().enumerate() {
-            positive(&format!("vehicle.inertia[{i}]"), *j)?;
+            check_positive(&format!("vehicle.inertia[{i}]"), *j)?;
         }
-        positive("vehicle.arm", self.arm)?;
-        positive("vehicle.k_w", self.k_w)?;
-        non_negative("vehicle.k_d", self.k_d)?;
-        positive("vehicle.motor_tau", self.motor_tau)?;
-        positive("vehicle.max_rpm", self.max_rpm)?;
-        non_negative("vehicle.min_rpm", self.min_rpm)?;
+        check_positive("vehicle.arm", self.arm)?;
+        check_positive("vehicle.k_w", self.k_w)?;
+        check_non_negative("vehicle.k_d", self.k_d)?;
+        check_positive("vehicle.motor_tau", self.motor_tau)?;
+        check_positive("vehicle.max_rpm", self.max_rpm)?;
+        check_non_negative("vehicle.min_rpm", self.min_rpm)?;
         for (i, d) in self.drag.iter().enumerate() {
-            non_negative(&format!("vehicle.drag[{i}]"), *d)?;
+            check_non_negative(&format!("vehicle.drag[{i}]"), *d)?;
         }
         if self.min_rpm >= self.max_rpm {
             return Err(Error::invalid(
