@@ -63,12 +63,14 @@
 mod filter;
 mod model;
 mod run;
+mod step;
 #[cfg(test)]
 mod tests;
 
 pub use filter::{Filter, Matrix, Vector};
 pub use model::{DragModel, Model, Noise};
 pub use run::{Odometry, Streams};
+pub use step::{OdometryStep, Sample};
 
 /// Number of states.
 pub const N: usize = 16;

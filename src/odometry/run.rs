@@ -87,16 +87,12 @@ impl Streams {
         let acc = rows::<3>("acc", acc, n)?;
         let mut quat = rows::<4>("quat", quat, n)?;
         for (i, q) in quat.iter_mut().enumerate() {
-            let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-            if (norm - 1.0).abs() > 1e-3 {
-                return Err(Error::invalid(
+            normalise_quat(q).map_err(|norm| {
+                Error::invalid(
                     "quat",
                     format!("sample {i} has norm {norm}, expected a unit quaternion"),
-                ));
-            }
-            for v in q.iter_mut() {
-                *v /= norm;
-            }
+                )
+            })?;
         }
         let rpm = rows::<4>("rpm", rpm, n)?;
         if let Some(i) = rpm.iter().position(|r| r.iter().any(|&v| v < 0.0)) {
@@ -156,6 +152,76 @@ impl Streams {
         let a = self.acc[i];
         Vector3::new(a[0], a[1], a[2])
     }
+}
+
+/// Divides a quaternion by its norm; `Err(norm)` when the norm is more than
+/// 1e-3 from 1 (not an attitude) or not finite.
+pub(super) fn normalise_quat(q: &mut [f64; 4]) -> std::result::Result<(), f64> {
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if !((norm - 1.0).abs() <= 1e-3) {
+        return Err(norm);
+    }
+    for v in q.iter_mut() {
+        *v /= norm;
+    }
+    Ok(())
+}
+
+/// Fuses one native sample's measurements at the filter's time: the rotor
+/// drag and the thrust from the sample's specific force `f`, attitude `rot`
+/// and rotor speeds, and its barometric altitude `baro` unless it repeats
+/// `last_baro` (a held value, as a loader repeating the last sample gives,
+/// is fused once), each as the model enables it.
+pub(super) fn fuse_measurements(
+    filter: &mut Filter,
+    f: &Vector3<f64>,
+    rot: &Matrix3<f64>,
+    rpm: &[f64; 4],
+    baro: Option<f64>,
+    last_baro: &mut Option<f64>,
+) -> Result<()> {
+    let m = filter.model();
+    let (use_drag, use_thrust, use_baro) = (m.use_drag, m.use_thrust, m.use_baro);
+    if use_drag || use_thrust {
+        let (sum_sq, rotor) = m.rotor_terms(rpm);
+        if use_drag {
+            filter.update_drag(f, rot, rotor)?;
+        }
+        if use_thrust {
+            filter.update_thrust(f[2], rot, sum_sq, rotor)?;
+        }
+    }
+    if use_baro {
+        if let Some(b) = baro {
+            if *last_baro != Some(b) {
+                filter.update_baro(b)?;
+                *last_baro = Some(b);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Propagates over `dt` > 0 with a held specific force `f` and attitude
+/// `rot`, then fuses the velocity prior over `dt` (when the model has one).
+pub(super) fn propagate_held(
+    filter: &mut Filter,
+    dt: f64,
+    f: &Vector3<f64>,
+    rot: &Matrix3<f64>,
+) -> Result<()> {
+    filter.propagate(dt, f, rot);
+    if filter.model().has_velocity_prior() {
+        filter.update_velocity_prior(dt)?;
+    }
+    Ok(())
+}
+
+/// Fuses a position fix `z` (ENU m, finite) with `std` m per axis.
+pub(super) fn fuse_fix(filter: &mut Filter, z: &[f64; 3], std: f64) -> Result<()> {
+    check_finite("fix", z)?;
+    filter.update_position(&Vector3::new(z[0], z[1], z[2]), std)?;
+    filter.check_finite()
 }
 
 /// Rotation matrix (body -> world) of a unit quaternion (w, x, y, z).
@@ -237,29 +303,15 @@ impl Odometry {
 
     fn fuse_sample(&mut self, i: usize) -> Result<()> {
         let s = &self.streams;
-        let m = self.filter.model();
-        let (use_drag, use_thrust, use_baro) = (m.use_drag, m.use_thrust, m.use_baro);
-        if use_drag || use_thrust {
-            let rot = s.rotation(i);
-            let f = s.acc(i);
-            let (sum_sq, rotor) = self.filter.model().rotor_terms(&s.rpm[i]);
-            if use_drag {
-                self.filter.update_drag(&f, &rot, rotor)?;
-            }
-            if use_thrust {
-                self.filter.update_thrust(f[2], &rot, sum_sq, rotor)?;
-            }
-        }
-        if use_baro {
-            if let Some(b) = self.streams.baro.as_ref().and_then(|b| b.get(i).copied()) {
-                // a held value (a loader repeating the last sample) is fused once
-                if self.last_baro != Some(b) {
-                    self.filter.update_baro(b)?;
-                    self.last_baro = Some(b);
-                }
-            }
-        }
-        Ok(())
+        let baro = s.baro.as_ref().and_then(|b| b.get(i).copied());
+        fuse_measurements(
+            &mut self.filter,
+            &s.acc(i),
+            &s.rotation(i),
+            &s.rpm[i],
+            baro,
+            &mut self.last_baro,
+        )
     }
 
     /// Propagates (and fuses every native sample reached) up to time `t`.
@@ -300,10 +352,7 @@ impl Odometry {
             let i = self.cursor;
             let rot = self.streams.rotation(i);
             let f = self.streams.acc(i);
-            self.filter.propagate(dt, &f, &rot);
-            if self.filter.model().has_velocity_prior() {
-                self.filter.update_velocity_prior(dt)?;
-            }
+            propagate_held(&mut self.filter, dt, &f, &rot)?;
         }
         self.time = t;
         Ok(())
@@ -334,10 +383,7 @@ impl Odometry {
 
     /// Fuses a position fix at the filter's time.
     pub fn fuse_position(&mut self, z: &[f64; 3], std: f64) -> Result<()> {
-        check_finite("fix", z)?;
-        self.filter
-            .update_position(&Vector3::new(z[0], z[1], z[2]), std)?;
-        self.filter.check_finite()
+        fuse_fix(&mut self.filter, z, std)
     }
 
     /// Fuses a body-frame velocity (m/s) with covariance `cov` (row-major 3 x 3)
