@@ -226,6 +226,47 @@ class Odometry:
         record_state: bool = False,
     ) -> Any: ...
 
+@final
+class OdometryStep:
+    """The odometry filter fed one native sample at a time (the live loop's).
+    Use ``snmnn.odometry.OdometryEstimator.stream()``, which wraps it."""
+
+    def __new__(
+        cls,
+        model: dict[str, Any],
+        t: float,
+        acc: npt.ArrayLike,
+        quat: npt.ArrayLike,
+        rpm: npt.ArrayLike,
+        baro: float | None,
+        x0: npt.NDArray[np.float64],
+        p0: npt.NDArray[np.float64],
+    ) -> OdometryStep: ...
+    def reset(
+        self,
+        x0: npt.NDArray[np.float64],
+        p0: npt.NDArray[np.float64],
+        t: float,
+        acc: npt.ArrayLike,
+        quat: npt.ArrayLike,
+        rpm: npt.ArrayLike,
+        baro: float | None = None,
+    ) -> None: ...
+    def model(self) -> dict[str, Any]: ...
+    @property
+    def time(self) -> float: ...
+    def state(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+    def step(
+        self,
+        t: float,
+        acc: npt.ArrayLike,
+        quat: npt.ArrayLike,
+        rpm: npt.ArrayLike,
+        baro: float | None = None,
+        fix: npt.ArrayLike | None = None,
+        fix_std: float = 0.01,
+    ) -> npt.NDArray[np.float64]: ...
+
 # Exogenous feature row (src/python/features.rs)
 
 @final

@@ -158,7 +158,7 @@ impl Streams {
 /// 1e-3 from 1 (not an attitude) or not finite.
 pub(super) fn normalise_quat(q: &mut [f64; 4]) -> std::result::Result<(), f64> {
     let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if !((norm - 1.0).abs() <= 1e-3) {
+    if !norm.is_finite() || (norm - 1.0).abs() > 1e-3 {
         return Err(norm);
     }
     for v in q.iter_mut() {

@@ -168,7 +168,8 @@ impl OdometryStep {
     /// positive, or a numerical failure (the state is then not usable:
     /// start again with [`OdometryStep::reset`]).
     pub fn step(&mut self, s: &Sample, fix: Option<(&[f64; 3], f64)>) -> Result<()> {
-        if !(s.t > self.time) {
+        if s.t <= self.time {
+            // finite: checked by Sample::new
             return Err(Error::invalid(
                 "t",
                 format!(
@@ -218,9 +219,11 @@ mod tests {
         m
     }
 
-    /// A wobbling, accelerating flight's native streams (t, acc, quat, rpm, baro), 200 Hz.
-    #[allow(clippy::type_complexity)]
-    fn flight(n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+    /// Native streams, row-major: (t, acc, quat, rpm, baro).
+    type Flight = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
+
+    /// A wobbling, accelerating flight's native streams, 200 Hz.
+    fn flight(n: usize) -> Flight {
         let (mut t, mut acc, mut quat, mut rpm, mut baro) =
             (vec![], vec![], vec![], vec![], vec![]);
         for i in 0..n {
@@ -260,11 +263,7 @@ mod tests {
         Matrix::from_diagonal(&Vector::from_fn(|i, _| 0.01 + 0.001 * i as f64))
     }
 
-    fn sample(
-        data: &(Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>),
-        i: usize,
-        baro: bool,
-    ) -> Sample {
+    fn sample(data: &Flight, i: usize, baro: bool) -> Sample {
         let (t, acc, quat, rpm, b) = data;
         let a = [acc[3 * i], acc[3 * i + 1], acc[3 * i + 2]];
         let q = [

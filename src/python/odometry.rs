@@ -1,17 +1,22 @@
-//! Python bindings of the odometry filter (`snmnn._core.Odometry`).
+//! Python bindings of the odometry filter (`snmnn._core.Odometry` over a
+//! log's streams, `snmnn._core.OdometryStep` one sample at a time).
 
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::PyReadonlyArray3;
-use numpy::{IntoPyArray, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
+use super::arrays::vector;
 use super::errors::describe;
-use crate::odometry::{DragModel, Matrix, Model, Noise, Odometry, Streams, Vector, N};
+use crate::odometry::{
+    DragModel, Filter, Matrix, Model, Noise, Odometry, OdometryStep, Sample, Streams, Vector, N,
+};
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyOdometry>()?;
+    m.add_class::<PyOdometryStep>()?;
     m.add("ODOMETRY_STATES", N)?;
     Ok(())
 }
@@ -254,6 +259,27 @@ fn state_from(x0: &Bound<'_, PyAny>, p0: &Bound<'_, PyAny>) -> PyResult<(Vector,
     Ok((Vector::from_column_slice(&x), Matrix::from_row_slice(&p)))
 }
 
+/// (x (16,), P (16, 16)) of a filter as new arrays.
+fn state_to<'py>(py: Python<'py>, f: &Filter) -> PyResult<Bound<'py, PyTuple>> {
+    let x = Array1::from_iter(f.x.iter().copied()).into_pyarray(py);
+    let p = Array2::from_shape_fn((N, N), |(i, j)| f.p[(i, j)]).into_pyarray(py);
+    PyTuple::new(py, [x.into_any(), p.into_any()])
+}
+
+/// One checked sample from the arguments of `OdometryStep`'s methods.
+fn sample_from(
+    t: f64,
+    acc: &Bound<'_, PyAny>,
+    quat: &Bound<'_, PyAny>,
+    rpm: &Bound<'_, PyAny>,
+    baro: Option<f64>,
+) -> PyResult<Sample> {
+    let acc = vector::<3>("acc", acc)?;
+    let quat = vector::<4>("quat", quat)?;
+    let rpm = vector::<4>("rpm", rpm)?;
+    Ok(Sample::new(t, acc, quat, rpm, baro)?)
+}
+
 fn fixed<const K: usize>(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; K]> {
     let v = vec1(name, obj, Some(K))?;
     let mut out = [0.0; K];
@@ -343,10 +369,7 @@ impl PyOdometry {
 
     /// (x (16,), P (16, 16)) at the filter's time.
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        let f = self.inner.filter();
-        let x = Array1::from_iter(f.x.iter().copied()).into_pyarray(py);
-        let p = Array2::from_shape_fn((N, N), |(i, j)| f.p[(i, j)]).into_pyarray(py);
-        PyTuple::new(py, [x.into_any(), p.into_any()])
+        state_to(py, self.inner.filter())
     }
 
     /// Propagates (fusing every native sample reached) to time `t` (s).
@@ -476,5 +499,128 @@ impl PyOdometry {
         } else {
             Ok(pos.into_any())
         }
+    }
+}
+
+/// The odometry filter fed one native sample at a time (the live loop's).
+/// Use `snmnn.odometry.OdometryEstimator.stream()`, which wraps it.
+///
+/// Each `step` does for its sample what `Odometry` does when it reaches a
+/// native sample of a log: propagate with the previous sample's specific
+/// force and attitude to this sample's time, then fuse this sample's rotor
+/// drag, thrust and barometer (a fix for the previous sample first, when
+/// given): over the same samples it gives `Odometry.run`'s bits.
+#[pyclass(name = "OdometryStep", module = "snmnn._core")]
+pub struct PyOdometryStep {
+    inner: OdometryStep,
+}
+
+#[pymethods]
+impl PyOdometryStep {
+    /// Args:
+    ///     model: dict of the filter model (see `snmnn.odometry`).
+    ///     t: the first sample's time, s.
+    ///     acc: (3,) float64 its specific force, body FLU, m/s^2.
+    ///     quat: (4,) float64 its attitude (w, x, y, z), body -> world.
+    ///     rpm: (4,) float64 its rotor speeds, rev/min.
+    ///     baro: its barometric altitude, m (start offset removed), or None.
+    ///     x0: (16,) float64 initial state. P0: (16, 16) float64 its covariance.
+    #[new]
+    #[pyo3(signature = (model, t, acc, quat, rpm, baro, x0, p0))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        model: &Bound<'_, PyDict>,
+        t: f64,
+        acc: &Bound<'_, PyAny>,
+        quat: &Bound<'_, PyAny>,
+        rpm: &Bound<'_, PyAny>,
+        baro: Option<f64>,
+        x0: &Bound<'_, PyAny>,
+        p0: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        let model = model_from(model)?;
+        let first = sample_from(t, acc, quat, rpm, baro)?;
+        let (x0, p0) = state_from(x0, p0)?;
+        let inner = py.detach(|| OdometryStep::new(model, x0, p0, &first))?;
+        Ok(PyOdometryStep { inner })
+    }
+
+    /// Starts again at a first sample (the constructor's arguments) with
+    /// state `x0` (16,) and covariance `P0` (16, 16).
+    #[pyo3(signature = (x0, p0, t, acc, quat, rpm, baro=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        x0: &Bound<'_, PyAny>,
+        p0: &Bound<'_, PyAny>,
+        t: f64,
+        acc: &Bound<'_, PyAny>,
+        quat: &Bound<'_, PyAny>,
+        rpm: &Bound<'_, PyAny>,
+        baro: Option<f64>,
+    ) -> PyResult<()> {
+        let first = sample_from(t, acc, quat, rpm, baro)?;
+        let (x0, p0) = state_from(x0, p0)?;
+        let inner = &mut self.inner;
+        py.detach(|| inner.reset(x0, p0, &first))?;
+        Ok(())
+    }
+
+    /// The model as a dict (the constructor's `model` with every key).
+    fn model<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        model_to(py, self.inner.filter().model())
+    }
+
+    /// The last sample's time, s.
+    #[getter]
+    fn time(&self) -> f64 {
+        self.inner.time()
+    }
+
+    /// (x (16,), P (16, 16)) at the last sample.
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        state_to(py, self.inner.filter())
+    }
+
+    /// One sample: fuses `fix` (3,) ENU m with `fix_std` m per axis at the
+    /// last sample's time when given, propagates to `t` (s, after the last
+    /// sample) with the last sample's specific force and attitude, and fuses
+    /// this sample's measurements (arguments as the constructor's).
+    ///
+    /// Returns:
+    ///     (3,) float64 the position at `t`, ENU m.
+    ///
+    /// Raises:
+    ///     ValueError: a wrong shape, a non-finite value, a quaternion far
+    ///         from unit norm, a negative rotor speed, `t` not after the last
+    ///         sample, `fix_std` not positive (the state is left as it was).
+    ///         TypeError: an argument that is not an array of numbers.
+    #[pyo3(signature = (t, acc, quat, rpm, baro=None, fix=None, fix_std=0.01))]
+    #[allow(clippy::too_many_arguments)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: f64,
+        acc: &Bound<'py, PyAny>,
+        quat: &Bound<'py, PyAny>,
+        rpm: &Bound<'py, PyAny>,
+        baro: Option<f64>,
+        fix: Option<&Bound<'py, PyAny>>,
+        fix_std: f64,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let s = sample_from(t, acc, quat, rpm, baro)?;
+        let fix = fix.map(|f| vector::<3>("fix", f)).transpose()?;
+        let inner = &mut self.inner;
+        let pos = py.detach(|| {
+            inner
+                .step(&s, fix.as_ref().map(|z| (z, fix_std)))
+                .map(|()| {
+                    let x = &inner.filter().x;
+                    [x[0], x[1], x[2]]
+                })
+        })?;
+        Ok(PyArray1::from_slice(py, &pos))
     }
 }

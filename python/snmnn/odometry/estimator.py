@@ -145,74 +145,99 @@ class OdometryStepper(BaseStepper):
 class OdometryStream(Stream):
     """An :class:`OdometryEstimator` fed one sample at a time (the live loop's estimator).
 
-    Each push is one native sample of the filter: the previous sample's
-    accelerometer and attitude propagate the state to this sample's time and
-    this sample's rotor dynamics are fused, exactly as the offline stepper
-    does over a log whose native clock is the estimator's (tested equal);
-    while the position is trusted, the previous sample's position is fused as
-    a fix first. In the live loop the accelerometer is the IMU message's
-    interpolated onto the estimator's clock, so the filter propagates at
-    ``rate_hz`` rather than at the IMU's own rate.
+    Each push is one native sample of the filter (``snmnn._core.OdometryStep``,
+    one for the stream's life): the previous sample's accelerometer and
+    attitude propagate the state to this sample's time and this sample's
+    rotor dynamics (and barometer) are fused, exactly as the offline stepper
+    does over a log whose native clock is the estimator's (tested equal, bit
+    for bit); while the position is trusted, the previous sample's position
+    is fused as a fix first. In the live loop the accelerometer is the IMU
+    message's interpolated onto the estimator's clock, so the filter
+    propagates at ``rate_hz`` rather than at the IMU's own rate.
+
+    The filter starts at the first sample whose position is trusted (it is
+    given with the next push). The barometer (with ``baro=True``) is aligned
+    there as the offline stepper aligns a log's: its altitude is offset to
+    that position's, and the offset is kept for the chain. A chain that
+    starts without a barometric altitude flies without one: altitudes pushed
+    later in it are not fused (a restart, :meth:`reset`, aligns again); within
+    a chain that has one, a push without one fuses none at that sample.
     """
 
     def __init__(self, estimator: OdometryEstimator) -> None:
         self._est = estimator
         self._model = estimator._core_model()
         self._fix_std = estimator.fix_std
+        self._baro = bool(estimator.baro)
+        self._core: _core.OdometryStep | None = None
         self.reset()
 
     def reset(self) -> None:
-        self._prev: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._x: np.ndarray | None = None
-        self._p: np.ndarray | None = None
+        self._prev: tuple[float, Any, Any, Any, float | None] | None = None
+        self._running = False
+        self._baro_offset: float | None = None
         self._last: np.ndarray | None = None
 
     @property
     def state(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(x (16,), P (16, 16)) after the last push, or None before the first output."""
-        return None if self._x is None or self._p is None else (self._x.copy(), self._p.copy())
+        if not self._running or self._core is None:
+            return None
+        x, p = self._core.state()
+        return np.asarray(x), np.asarray(p)
+
+    def _start(self, prev: tuple[float, Any, Any, Any, float | None], pos: np.ndarray,
+               vel: np.ndarray | None) -> None:
+        """The filter at sample ``prev`` with the trusted position ``pos`` there."""
+        t, acc, quat, rpm, baro = prev
+        v0 = np.zeros(3) if vel is None else np.asarray(vel, dtype=np.float64).reshape(3)
+        self._baro_offset = None if baro is None else baro - float(pos[2])
+        x0, p0 = self._est._initial_state(pos, v0, baro is not None)
+        b0 = None if baro is None else baro - self._baro_offset  # as OdometryStepper aligns a log's
+        if self._core is None:
+            self._core = _core.OdometryStep(self._model, t, acc, quat, rpm, b0, x0, p0)
+        else:
+            self._core.reset(x0, p0, t, acc, quat, rpm, b0)
+        self._running = True
+        self._last = pos.copy()
 
     def push(self, t: float, quat: np.ndarray, rpm: np.ndarray, prev_pos: np.ndarray | None,
-             trusted: bool, vel: np.ndarray | None = None,
-             acc: np.ndarray | None = None) -> np.ndarray | None:
+             trusted: bool, vel: np.ndarray | None = None, acc: np.ndarray | None = None,
+             baro: float | None = None) -> np.ndarray | None:
         if acc is None:
             raise ValueError("push: the odometry filter needs the accelerometer (acc, body FLU m/s^2) "
                              "at every sample")
-        sample = (float(t), np.asarray(acc, dtype=np.float64).reshape(3),
-                  np.asarray(quat, dtype=np.float64).reshape(4),
-                  np.asarray(rpm, dtype=np.float64).reshape(4))
-        prev, self._prev = self._prev, sample
+        b = None if baro is None or not self._baro else float(baro)
+        if b is not None and not np.isfinite(b):
+            raise ValueError(f"push: baro must be a finite altitude in metres, got {baro!r}")
+        if not self._running:  # kept for the start: checked now (the core checks the rest)
+            acc, quat, rpm = _vector("acc", acc, 3), _vector("quat", quat, 4), _vector("rpm", rpm, 4)
+        prev, self._prev = self._prev, (float(t), acc, quat, rpm, b)
         if prev is None:
             return None
-        if self._x is None or self._p is None:
+        fix = None
+        if not self._running:
             if not trusted or prev_pos is None:
                 raise ValueError("push: the odometry filter starts from a trusted position")
-            v0 = np.zeros(3) if vel is None else np.asarray(vel, dtype=np.float64).reshape(3)
-            self._x, self._p = self._est._initial_state(np.asarray(prev_pos, dtype=np.float64), v0,
-                                                        False)
-            self._last = np.asarray(prev_pos, dtype=np.float64).copy()
-        # The core fuses a sample's rotor dynamics when a filter is built on it, so the state
-        # carried between pushes is the one propagated to the sample's time before that
-        # fusion; the second sample of each chunk lies past the step so that advancing to
-        # this sample's time propagates with the previous sample's accelerometer and
-        # attitude (as the offline filter does) without fusing anything.
-        far = sample[0] + 1.0
-        chunk = _core.Odometry(self._model, np.array([prev[0], far]), np.stack([prev[1], sample[1]]),
-                               np.stack([prev[2], sample[2]]), np.stack([prev[3], sample[3]]), None,
-                               self._x, self._p)
-        if trusted and prev_pos is not None and (self._last is None or not np.array_equal(prev_pos, self._last)):
-            chunk.fuse_position(np.asarray(prev_pos, dtype=np.float64), self._fix_std)
-        chunk.advance(sample[0])
-        x, p = chunk.state()
-        self._x, self._p = np.asarray(x), np.asarray(p)
-        # this sample's dynamics fused on a copy: the output (the next push fuses them again
-        # from the carried state, in the offline order: dynamics, then the fix)
-        probe = _core.Odometry(self._model, np.array([sample[0], far]), np.stack([sample[1], sample[1]]),
-                               np.stack([sample[2], sample[2]]), np.stack([sample[3], sample[3]]), None,
-                               self._x, self._p)
-        out = np.asarray(probe.state()[0])[0:3].copy()
+            self._start(prev, np.asarray(prev_pos, dtype=np.float64).reshape(3).copy(), vel)
+        elif trusted and prev_pos is not None and not np.array_equal(prev_pos, self._last):
+            fix = prev_pos
+        assert self._core is not None
+        if b is not None:
+            b = b - self._baro_offset if self._baro_offset is not None else None
+        out = self._core.step(float(t), acc, quat, rpm, b, fix, self._fix_std)
         self._last = out.copy()
         return out
+
+
+def _vector(name: str, v: Any, n: int) -> np.ndarray:
+    """``v`` as a finite float64 (n,) array (ValueError naming ``name`` otherwise)."""
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != (n,):
+        raise ValueError(f"push: {name} must have shape ({n},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"push: {name} must be finite, got {a}")
+    return a
 
 
 class OdometryEstimator(BaseEstimator):
