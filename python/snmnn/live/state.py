@@ -47,8 +47,15 @@ Robustness (every drop is counted in :attr:`LiveEstimator.counters`):
 * a vehicle reboot (attitude clock steps back by more than 1 s): full reset;
 * dead reckoning longer than ``max_outage_s``: no more fixes, logged once.
 
-Memory is bounded: a fixed-size position buffer, a few scalars per stream,
-integer counters.
+Accelerometer and barometer. Estimators that propagate the IMU (the
+odometry filter) get, at each sample, the accelerometer of HIGHRES_IMU (else
+SCALED_IMU) and the barometric altitude of HIGHRES_IMU.pressure_alt (else
+SCALED_PRESSURE.press_abs through the standard atmosphere, as
+:func:`snmnn.read_tlog` reads a log), each interpolated at the sample's time
+(the last value held up to ``pos_hold_s``; no altitude when there is none).
+
+Memory is bounded: fixed-size position, IMU and barometer buffers, a few
+scalars per stream, integer counters.
 
 Fix. The ENU estimate becomes a WGS-84 geodetic fix about the origin with
 :func:`snmnn.geodesy.enu_to_geodetic` (exact ellipsoidal ENU, SPEC §5). The
@@ -73,6 +80,7 @@ from snmnn._core import TrainingError
 from snmnn.contract import BaseEstimator
 from snmnn.frames import frd_to_flu, ned_to_enu, quat_ned_frd_to_enu_flu, slerp
 from snmnn.live.accuracy import AccuracyModel
+from snmnn.logs._streams import pressure_to_altitude
 
 __all__ = ["Fix", "LiveConfig", "LiveEstimator"]
 
@@ -236,6 +244,8 @@ class LiveEstimator:
         self._pos: deque[tuple[float, np.ndarray, np.ndarray | None]] = deque(maxlen=64)
         self._imu: deque[tuple[float, np.ndarray]] = deque(maxlen=64)
         self._imu_highres = False
+        self._baro: deque[tuple[float, float]] = deque(maxlen=64)
+        self._baro_highres = False
         self._outages: deque[list[float]] = deque(maxlen=8)  # [start, end] vehicle s, end inf = open
         self._commanded = False
         self._gps_seen = False
@@ -341,8 +351,15 @@ class LiveEstimator:
                 if getattr(msg, "index", 0) == 0:
                     self.on_rpm([abs(v) for v in msg.rpm], now)
             elif kind == "HIGHRES_IMU":
-                if getattr(msg, "id", 0) == 0 and (getattr(msg, "fields_updated", 7) & 7) == 7:
+                fields = getattr(msg, "fields_updated", 7)
+                if getattr(msg, "id", 0) == 0 and (fields & 7) == 7:
                     self.on_imu(msg.time_usec / 1e6, (msg.xacc, msg.yacc, msg.zacc))
+                if getattr(msg, "id", 0) == 0 and fields & 0x800:
+                    self.on_baro(msg.time_usec / 1e6, msg.pressure_alt)
+            elif kind == "SCALED_PRESSURE" and not self._baro_highres:
+                p_pa = float(msg.press_abs) * 100.0
+                alt = float(pressure_to_altitude(np.array(p_pa))) if p_pa > 0 else math.nan
+                self.on_baro(msg.time_boot_ms / 1e3, alt, highres=False)
             elif kind == "SCALED_IMU" and not self._imu_highres:
                 g = 9.80665e-3  # milli-g
                 self.on_imu(msg.time_boot_ms / 1e3, (msg.xacc * g, msg.yacc * g, msg.zacc * g),
@@ -379,16 +396,37 @@ class LiveEstimator:
             return
         self._imu.append((t, frd_to_flu(a)))
 
+    def on_baro(self, t: float, alt: float, *, highres: bool = True) -> None:
+        """Barometric altitude (m, any constant offset) at vehicle time ``t``
+        (HIGHRES_IMU.pressure_alt, else SCALED_PRESSURE); the estimators that fuse
+        a barometer get it interpolated onto their clock."""
+        if not (math.isfinite(t) and math.isfinite(alt)):
+            self._count("dropped barometer (NaN)")
+            return
+        if highres and not self._baro_highres:
+            self._baro_highres = True
+            self._baro.clear()  # SCALED_PRESSURE's ISA altitude may sit at another offset
+        if self._baro and t <= self._baro[-1][0] + _EPS_T:
+            self._count("dropped barometer (late or duplicate)")
+            return
+        self._baro.append((t, float(alt)))
+
     def _acc_at(self, t: float) -> np.ndarray | None:
-        """The accelerometer (body FLU) at vehicle time t: interpolated between the IMU
-        samples around it, the last one held up to ``pos_hold_s`` after it; None if unknown."""
-        if not self._imu:
-            return None
-        for i in range(len(self._imu) - 1, -1, -1):
-            ti, ai = self._imu[i]
+        """The accelerometer (body FLU) at vehicle time t (:meth:`_held_at`)."""
+        return self._held_at(self._imu, t)
+
+    def _baro_at(self, t: float) -> float | None:
+        """The barometric altitude at vehicle time t (:meth:`_held_at`)."""
+        return self._held_at(self._baro, t)
+
+    def _held_at(self, buf: deque[Any], t: float) -> Any:
+        """A buffered stream at vehicle time t: interpolated between the samples around
+        it, the last one held up to ``pos_hold_s`` after it; None if unknown."""
+        for i in range(len(buf) - 1, -1, -1):
+            ti, ai = buf[i]
             if ti <= t + _EPS_T:
-                if i + 1 < len(self._imu):
-                    tj, aj = self._imu[i + 1]
+                if i + 1 < len(buf):
+                    tj, aj = buf[i + 1]
                     return ai + (t - ti) / (tj - ti) * (aj - ai)
                 return ai if t - ti <= self.cfg.pos_hold_s else None
         return None
@@ -498,6 +536,7 @@ class LiveEstimator:
             self._count("reboots")
             self._pos.clear()
             self._imu.clear()
+            self._baro.clear()
             self._outages.clear()
             self._gps_seen, self._gps_good_since, self._gps_recv = False, None, None
             self._gps_t, self._gps_last_good_t = -math.inf, -math.inf
@@ -537,7 +576,7 @@ class LiveEstimator:
                 self._t0 = None
                 return []
             self._once.end("noimu", "IMU received")
-            self._stream.push(t, q_enu, rpm, None, False, acc=acc0)
+            self._stream.push(t, q_enu, rpm, None, False, acc=acc0, baro=self._baro_at(t))
             return []
         self._once.active.discard("gap")
         assert self._att is not None  # set with the sample clock above
@@ -610,7 +649,8 @@ class LiveEstimator:
             self._restart()
             return None
         try:
-            pushed = self._stream.push(tk, q, rpm, prev, truth is not None, vel, acc=acc)
+            pushed = self._stream.push(tk, q, rpm, prev, truth is not None, vel, acc=acc,
+                                       baro=self._baro_at(tk))
         except (ValueError, TrainingError) as exc:
             self._count("estimator failures")
             self._once.start("fail", f"the estimator failed ({exc}): restarting")
