@@ -23,11 +23,11 @@ OUTAGE_T = 6.0
 def _kinds() -> dict[str, BaseEstimator]:
     from snmnn.odometry import OdometryEstimator
 
-    # the odometry filter without the barometer: the live loop does not read one
+    # the odometry filter with its defaults (the barometer too: the live loop reads one)
     return {"paper": Estimator(gamma=1.0, hidden=[8], seed=0),
             "physics": adaptive_physics(seed=0),
             "hybrid": hybrid(seed=0),
-            "odometry": OdometryEstimator(baro=False)}
+            "odometry": OdometryEstimator()}
 
 
 @pytest.fixture(scope="module")
@@ -182,14 +182,17 @@ def test_stream_equals_stepper(kind: str, fitted: dict[str, BaseEstimator]) -> N
         vel[0] = causal_velocity(lg)[0]  # what the offline filter starts from
     s = est.stream()
     assert isinstance(s, Stream)
-    assert s.push(lg.t[0], lg.quat[0], lg.rpm[0], None, False, acc=lg.acc[0]) is None
+    assert lg.baro_alt is not None  # the simulated flight has a barometer
+    assert s.push(lg.t[0], lg.quat[0], lg.rpm[0], None, False, acc=lg.acc[0],
+                  baro=float(lg.baro_alt[0])) is None
     out = []
     own = None
     for k in range(1, len(st)):
         trusted = k <= j0 + 1
         prev = st.truth[k - 1] if trusted else own
         v = None if vel is None or not trusted else vel[k - 1]
-        own = s.push(lg.t[k], lg.quat[k], lg.rpm[k], prev, trusted, v, acc=lg.acc[k])
+        baro = None if lg.baro_alt is None else float(lg.baro_alt[k])
+        own = s.push(lg.t[k], lg.quat[k], lg.rpm[k], prev, trusted, v, acc=lg.acc[k], baro=baro)
         out.append(own)
     out_a = np.array(out)
     np.testing.assert_allclose(out_a[:j0], teach[:j0], atol=1e-12)
