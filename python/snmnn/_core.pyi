@@ -23,6 +23,7 @@ __all__ = [
     "FeatureRow",
     "Mnn",
     "Odometry",
+    "OdometryStep",
     "TrainingError",
     "__version__",
     "eq1_acceleration",

@@ -191,9 +191,12 @@ class OdometryStream(Stream):
         """The filter at sample ``prev`` with the trusted position ``pos`` there."""
         t, acc, quat, rpm, baro = prev
         v0 = np.zeros(3) if vel is None else np.asarray(vel, dtype=np.float64).reshape(3)
-        self._baro_offset = None if baro is None else baro - float(pos[2])
+        b0 = None
+        self._baro_offset = None
+        if baro is not None:  # aligned here as OdometryStepper aligns a log's at its start
+            self._baro_offset = baro - float(pos[2])
+            b0 = baro - self._baro_offset
         x0, p0 = self._est._initial_state(pos, v0, baro is not None)
-        b0 = None if baro is None else baro - self._baro_offset  # as OdometryStepper aligns a log's
         if self._core is None:
             self._core = _core.OdometryStep(self._model, t, acc, quat, rpm, b0, x0, p0)
         else:
@@ -220,7 +223,8 @@ class OdometryStream(Stream):
             if not trusted or prev_pos is None:
                 raise ValueError("push: the odometry filter starts from a trusted position")
             self._start(prev, np.asarray(prev_pos, dtype=np.float64).reshape(3).copy(), vel)
-        elif trusted and prev_pos is not None and not np.array_equal(prev_pos, self._last):
+        elif trusted and prev_pos is not None and (self._last is None
+                                                   or not np.array_equal(prev_pos, self._last)):
             fix = prev_pos
         assert self._core is not None
         if b is not None:
