@@ -6,7 +6,7 @@
 use std::borrow::Cow;
 
 use numpy::ndarray::Array2;
-use numpy::{AllowTypeChange, IntoPyArray, PyArray2, PyArrayLikeDyn};
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLikeDyn, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
@@ -78,8 +78,16 @@ pub(super) fn rows<const N: usize>(name: &str, obj: &Bound<'_, PyAny>) -> PyResu
     Ok(rows_of::<N>(name, &arr)?.into_owned())
 }
 
-/// One (N,) vector.
+/// One (N,) vector (a contiguous float64 array is read as it is: the per-sample
+/// calls of the streams take this path).
 pub(super) fn vector<const N: usize>(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; N]> {
+    if let Ok(arr) = obj.cast::<PyArray1<f64>>() {
+        if let Ok(ro) = arr.try_readonly() {
+            if let Ok(Ok(out)) = ro.as_slice().map(<[f64; N]>::try_from) {
+                return Ok(out);
+            }
+        }
+    }
     let expected = format!("({N},)");
     let arr = float_array(name, obj, &expected)?;
     let view = arr.as_array();

@@ -176,7 +176,7 @@ class OdometryStream(Stream):
         self._prev: tuple[float, Any, Any, Any, float | None] | None = None
         self._running = False
         self._baro_offset: float | None = None
-        self._last: np.ndarray | None = None
+        self._last: list[float] | None = None  # the last output (a snapshot, compared as a list)
 
     @property
     def state(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -202,7 +202,7 @@ class OdometryStream(Stream):
         else:
             self._core.reset(x0, p0, t, acc, quat, rpm, b0)
         self._running = True
-        self._last = pos.copy()
+        self._last = pos.tolist()
 
     def push(self, t: float, quat: np.ndarray, rpm: np.ndarray, prev_pos: np.ndarray | None,
              trusted: bool, vel: np.ndarray | None = None, acc: np.ndarray | None = None,
@@ -223,14 +223,13 @@ class OdometryStream(Stream):
             if not trusted or prev_pos is None:
                 raise ValueError("push: the odometry filter starts from a trusted position")
             self._start(prev, np.asarray(prev_pos, dtype=np.float64).reshape(3).copy(), vel)
-        elif trusted and prev_pos is not None and (self._last is None
-                                                   or not np.array_equal(prev_pos, self._last)):
-            fix = prev_pos
+        elif trusted and prev_pos is not None and np.asarray(prev_pos).tolist() != self._last:
+            fix = prev_pos  # not the stream's own last output (np.array_equal, cheaper)
         assert self._core is not None
         if b is not None:
             b = b - self._baro_offset if self._baro_offset is not None else None
         out = self._core.step(float(t), acc, quat, rpm, b, fix, self._fix_std)
-        self._last = out.copy()
+        self._last = out.tolist()
         return out
 
 
