@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hidden", type=int, default=100, help="hidden width of the network")
     ap.add_argument("--odometry", action="store_true",
                     help="only the odometry stream's cost per push")
-    args = ap.parse_args(argv)
+    args = ap.parse_args([] if argv is None else argv)  # bench.py calls main()
     if args.odometry:
         odometry_push_cost()
         return 0
@@ -249,4 +249,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))
