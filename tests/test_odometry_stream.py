@@ -173,6 +173,16 @@ def test_a_bad_first_sample_is_named_at_its_push(sim_est) -> None:
     s.push(0.0, [1.0, 0, 0, 0], [1e4] * 4, None, False, acc=[0, 0, 9.8])
     with pytest.raises(ValueError, match="trusted position"):
         s.push(0.02, [1.0, 0, 0, 0], [1e4] * 4, None, False, acc=[0, 0, 9.8])
+    with pytest.raises(ValueError, match=r"prev_pos.*\(3,\)"):
+        s.push(0.02, [1.0, 0, 0, 0], [1e4] * 4, [0.0, 0.0], True, acc=[0, 0, 9.8])
+    with pytest.raises(ValueError, match="prev_pos.*finite"):
+        s.push(0.02, [1.0, 0, 0, 0], [1e4] * 4, [0.0, np.nan, 0.0], True, acc=[0, 0, 9.8])
+    with pytest.raises(ValueError, match=r"vel.*\(3,\)"):
+        s.push(0.02, [1.0, 0, 0, 0], [1e4] * 4, [0.0, 0.0, 0.0], True, vel=[1.0], acc=[0, 0, 9.8])
+    assert s.state is None
+    # the sample kept for the start is the last one pushed: the chain starts from it
+    assert s.push(0.04, [1.0, 0, 0, 0], [1e4] * 4, [0.0, 0.0, 0.0], True, acc=[0, 0, 9.8]) is not None
+    assert s.state is not None
 
 
 def test_core_step_checks_its_arguments(sim_est) -> None:

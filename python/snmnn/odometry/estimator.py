@@ -190,7 +190,7 @@ class OdometryStream(Stream):
                vel: np.ndarray | None) -> None:
         """The filter at sample ``prev`` with the trusted position ``pos`` there."""
         t, acc, quat, rpm, baro = prev
-        v0 = np.zeros(3) if vel is None else np.asarray(vel, dtype=np.float64).reshape(3)
+        v0 = np.zeros(3) if vel is None else _vector("vel", vel, 3)
         b0 = None
         self._baro_offset = None
         if baro is not None:  # aligned here as OdometryStepper aligns a log's at its start
@@ -222,7 +222,7 @@ class OdometryStream(Stream):
         if not self._running:
             if not trusted or prev_pos is None:
                 raise ValueError("push: the odometry filter starts from a trusted position")
-            self._start(prev, np.asarray(prev_pos, dtype=np.float64).reshape(3).copy(), vel)
+            self._start(prev, _vector("prev_pos", prev_pos, 3), vel)
         elif trusted and prev_pos is not None and np.asarray(prev_pos).tolist() != self._last:
             fix = prev_pos  # not the stream's own last output (np.array_equal, cheaper)
         assert self._core is not None
