@@ -44,6 +44,20 @@ def fitted(train: list[snmnn.FlightLog]) -> dict[str, BaseEstimator]:
 
 
 @pytest.fixture(scope="module")
+def learned_odometry(train: list[snmnn.FlightLog]) -> BaseEstimator:
+    """The odometry filter with its learned body-velocity measurement (no barometer)."""
+    from snmnn.odometry import OdometryEstimator
+
+    est = OdometryEstimator(baro=False, learned=True, gamma=1.0, hidden=[8], seed=0)
+    est.fit(train, epochs=2, progress=False)
+    return est
+
+
+def _estimator(kind: str, fitted: dict[str, BaseEstimator], request: pytest.FixtureRequest) -> BaseEstimator:
+    return request.getfixturevalue("learned_odometry") if kind == "odometry+learned" else fitted[kind]
+
+
+@pytest.fixture(scope="module")
 def sim_tlog(tmp_path_factory: pytest.TempPathFactory) -> Path:
     p = tmp_path_factory.mktemp("contract") / "figure8.tlog"
     write_tlog(simulate("figure8", 12.0, seed=3), p)
@@ -164,9 +178,10 @@ def test_feature_row_bad_omega_max() -> None:
 
 
 # -- streams: what the live loop runs is what the steppers run -----------------------------
-@pytest.mark.parametrize("kind", ["paper", "physics", "hybrid", "odometry"])
-def test_stream_equals_stepper(kind: str, fitted: dict[str, BaseEstimator]) -> None:
-    est = fitted[kind]
+@pytest.mark.parametrize("kind", ["paper", "physics", "hybrid", "odometry", "odometry+learned"])
+def test_stream_equals_stepper(kind: str, fitted: dict[str, BaseEstimator], request: pytest.FixtureRequest) -> None:
+    est = _estimator(kind, fitted, request)
+    kind = kind.split("+")[0]
     # on the estimator's own clock, so the odometry filter's native samples are the stream's
     log = simulate("figure8", 10.0, seed=8).resample(50.0)
     st = est.stepper(log)
@@ -182,14 +197,14 @@ def test_stream_equals_stepper(kind: str, fitted: dict[str, BaseEstimator]) -> N
         vel[0] = causal_velocity(lg)[0]  # what the offline filter starts from
     s = est.stream()
     assert isinstance(s, Stream)
-    assert s.push(lg.t[0], lg.quat[0], lg.rpm[0], None, False, acc=lg.acc[0]) is None
+    assert s.push(lg.t[0], lg.quat[0], lg.rpm[0], None, False, acc=lg.acc[0], gyro=lg.gyro[0]) is None
     out = []
     own = None
     for k in range(1, len(st)):
         trusted = k <= j0 + 1
         prev = st.truth[k - 1] if trusted else own
         v = None if vel is None or not trusted else vel[k - 1]
-        own = s.push(lg.t[k], lg.quat[k], lg.rpm[k], prev, trusted, v, acc=lg.acc[k])
+        own = s.push(lg.t[k], lg.quat[k], lg.rpm[k], prev, trusted, v, acc=lg.acc[k], gyro=lg.gyro[k])
         out.append(own)
     out_a = np.array(out)
     np.testing.assert_allclose(out_a[:j0], teach[:j0], atol=1e-12)
@@ -204,12 +219,13 @@ def test_stream_equals_stepper(kind: str, fitted: dict[str, BaseEstimator]) -> N
         np.testing.assert_allclose(out_a[j0:], free, atol=1e-12)
 
 
-@pytest.mark.parametrize("kind", ["paper", "physics", "hybrid", "odometry"])
+@pytest.mark.parametrize("kind", ["paper", "physics", "hybrid", "odometry", "odometry+learned"])
 def test_live_loop_flies_every_kind(kind: str, fitted: dict[str, BaseEstimator],
-                                    sim_tlog: Path) -> None:
+                                    sim_tlog: Path, request: pytest.FixtureRequest) -> None:
     from pymavlink import mavutil
 
-    est = fitted[kind]
+    est = _estimator(kind, fitted, request)
+    kind = kind.split("+")[0]
     log = read_tlog(sim_tlog)
     ref = est.predict(log, "free", outage_start=OUTAGE_T)
     cfg = LiveConfig(omega_max=log.omega_max, send_hz=50.0,
@@ -369,8 +385,11 @@ def test_odometry_stream_refuses_what_it_cannot_fly(fitted: dict[str, BaseEstima
     learned = OdometryEstimator(learned=True, hidden=[4])
     learned.fit([simulate("random", 20.0, seed=51), simulate("circle", 15.0, seed=52)], epochs=1,
                 progress=False)
-    with pytest.raises(ValueError, match="learned"):
-        learned.stream()
+    s = learned.stream()  # its network sees the gyro: every push needs it
+    with pytest.raises(ValueError, match="gyro"):
+        s.push(0.0, [1.0, 0, 0, 0], [1e4] * 4, None, False, acc=[0, 0, 9.8])
+    with pytest.raises(ValueError, match="not finite.*acc"):
+        s.push(0.0, [1.0, 0, 0, 0], [1e4] * 4, None, False, acc=[0, np.nan, 9.8], gyro=[0, 0, 0])
 
 
 def _odometry_with_network(gamma: float | None, seed: int) -> BaseEstimator:

@@ -192,7 +192,8 @@ class Stream(abc.ABC):
 
     @abc.abstractmethod
     def push(self, t: float, quat: Array, rpm: Array, prev_pos: Array | None,
-             trusted: bool, vel: Array | None = None, acc: Array | None = None) -> Array | None:
+             trusted: bool, vel: Array | None = None, acc: Array | None = None,
+             gyro: Array | None = None) -> Array | None:
         """Advances by one sample.
 
         Args:
@@ -212,6 +213,9 @@ class Stream(abc.ABC):
                 FLU m/s^2 (about +9.81 on z at rest); needed by estimators
                 that propagate the IMU (the odometry filter), ignored by the
                 others.
+            gyro: (3,) the gyro's body rates at this sample, body FLU rad/s;
+                needed by the odometry filter's learned measurement (whose
+                network sees the gyro), ignored by the others.
 
         Returns:
             (3,) the estimated position at this sample, ENU metres; None for

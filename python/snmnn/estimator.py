@@ -143,7 +143,7 @@ class NetStream(Stream):
 
     def push(self, t: float, quat: np.ndarray, rpm: np.ndarray, prev_pos: np.ndarray | None,
              trusted: bool, vel: np.ndarray | None = None,
-             acc: np.ndarray | None = None) -> np.ndarray | None:
+             acc: np.ndarray | None = None, gyro: np.ndarray | None = None) -> np.ndarray | None:
         exo = self._row.push(quat, rpm)
         if not self._started:
             self._started = True

@@ -312,7 +312,7 @@ class HybridStream(Stream):
 
     def push(self, t: float, quat: np.ndarray, rpm: np.ndarray, prev_pos: np.ndarray | None,
              trusted: bool, vel: np.ndarray | None = None,
-             acc: np.ndarray | None = None) -> np.ndarray | None:
+             acc: np.ndarray | None = None, gyro: np.ndarray | None = None) -> np.ndarray | None:
         exo = self._row(quat, rpm)
         exo_prev, t_prev = self._exo_prev, self._t_prev
         self._exo_prev, self._t_prev = exo, float(t)

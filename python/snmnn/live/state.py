@@ -234,7 +234,8 @@ class LiveEstimator:
         self._origin_src = "argument" if config.origin is not None else None
         self._sysid = config.system_id
         self._pos: deque[tuple[float, np.ndarray, np.ndarray | None]] = deque(maxlen=64)
-        self._imu: deque[tuple[float, np.ndarray]] = deque(maxlen=64)
+        # (t, accelerometer FLU, gyro FLU or None)
+        self._imu: deque[tuple[float, np.ndarray, np.ndarray | None]] = deque(maxlen=64)
         self._imu_highres = False
         self._outages: deque[list[float]] = deque(maxlen=8)  # [start, end] vehicle s, end inf = open
         self._commanded = False
@@ -341,12 +342,14 @@ class LiveEstimator:
                 if getattr(msg, "index", 0) == 0:
                     self.on_rpm([abs(v) for v in msg.rpm], now)
             elif kind == "HIGHRES_IMU":
-                if getattr(msg, "id", 0) == 0 and (getattr(msg, "fields_updated", 7) & 7) == 7:
-                    self.on_imu(msg.time_usec / 1e6, (msg.xacc, msg.yacc, msg.zacc))
+                updated = getattr(msg, "fields_updated", 63)  # bits 0-2 accelerometer, 3-5 gyro
+                if getattr(msg, "id", 0) == 0 and (updated & 7) == 7:
+                    gyro = (msg.xgyro, msg.ygyro, msg.zgyro) if (updated & 56) == 56 else None
+                    self.on_imu(msg.time_usec / 1e6, (msg.xacc, msg.yacc, msg.zacc), gyro)
             elif kind == "SCALED_IMU" and not self._imu_highres:
                 g = 9.80665e-3  # milli-g
                 self.on_imu(msg.time_boot_ms / 1e3, (msg.xacc * g, msg.yacc * g, msg.zacc * g),
-                            highres=False)
+                            (msg.xgyro * 1e-3, msg.ygyro * 1e-3, msg.zgyro * 1e-3), highres=False)
             elif kind == "LOCAL_POSITION_NED":
                 if self.cfg.position == "local":
                     self.on_local_position(msg.time_boot_ms / 1e3, (msg.x, msg.y, msg.z),
@@ -364,34 +367,40 @@ class LiveEstimator:
             self._count(f"malformed {kind}")
         return []
 
-    def on_imu(self, t: float, acc_frd: Any, *, highres: bool = True) -> None:
-        """Accelerometer specific force (3, body FRD, m/s^2) at vehicle time ``t``
-        (HIGHRES_IMU, else SCALED_IMU); the estimators that propagate the IMU get it
-        interpolated onto their clock."""
+    def on_imu(self, t: float, acc_frd: Any, gyro_frd: Any = None, *, highres: bool = True) -> None:
+        """Accelerometer specific force (3, body FRD, m/s^2) and, when given, gyro rates
+        (3, body FRD, rad/s) at vehicle time ``t`` (HIGHRES_IMU, else SCALED_IMU); the
+        estimators that propagate the IMU get them interpolated onto their clock."""
         a = np.asarray(acc_frd, dtype=np.float64)
         if a.shape != (3,) or not np.all(np.isfinite(a)) or not math.isfinite(t):
             self._count("dropped IMU (NaN)")
             return
+        w = None
+        if gyro_frd is not None:
+            w = np.asarray(gyro_frd, dtype=np.float64)
+            if w.shape != (3,) or not np.all(np.isfinite(w)):
+                self._count("dropped gyro (NaN)")
+                w = None
         if highres:
             self._imu_highres = True
         if self._imu and t <= self._imu[-1][0] + _EPS_T:
             self._count("dropped IMU (late or duplicate)")
             return
-        self._imu.append((t, frd_to_flu(a)))
+        self._imu.append((t, frd_to_flu(a), None if w is None else frd_to_flu(w)))
 
-    def _acc_at(self, t: float) -> np.ndarray | None:
-        """The accelerometer (body FLU) at vehicle time t: interpolated between the IMU
-        samples around it, the last one held up to ``pos_hold_s`` after it; None if unknown."""
-        if not self._imu:
-            return None
+    def _imu_at(self, t: float) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(accelerometer, gyro), body FLU, at vehicle time t: interpolated between the IMU
+        samples around it, the last one held up to ``pos_hold_s`` after it; None where
+        unknown (the gyro also when a bracketing sample has none)."""
         for i in range(len(self._imu) - 1, -1, -1):
-            ti, ai = self._imu[i]
+            ti, ai, wi = self._imu[i]
             if ti <= t + _EPS_T:
                 if i + 1 < len(self._imu):
-                    tj, aj = self._imu[i + 1]
-                    return ai + (t - ti) / (tj - ti) * (aj - ai)
-                return ai if t - ti <= self.cfg.pos_hold_s else None
-        return None
+                    tj, aj, wj = self._imu[i + 1]
+                    f = (t - ti) / (tj - ti)
+                    return ai + f * (aj - ai), None if wi is None or wj is None else wi + f * (wj - wi)
+                return (ai, wi) if t - ti <= self.cfg.pos_hold_s else (None, None)
+        return None, None
 
     def on_rpm(self, rpm: Any, now: float) -> None:
         """Rotor speeds (4, rev/min) received at ``now``."""
@@ -530,14 +539,14 @@ class LiveEstimator:
             self._k = 0
             self._att = (t, q_enu, rpm)
             # sample 0: sets the estimator's references (quaternion sign, yaw, thrust)
-            acc0 = self._acc_at(t)
+            acc0, gyro0 = self._imu_at(t)
             if self.est.FUSES_IMU and acc0 is None:
                 self._once.start("noimu", "no IMU (HIGHRES_IMU / SCALED_IMU) yet: the estimator "
                                           "propagates the accelerometer; waiting", logging.INFO)
                 self._t0 = None
                 return []
             self._once.end("noimu", "IMU received")
-            self._stream.push(t, q_enu, rpm, None, False, acc=acc0)
+            self._stream.push(t, q_enu, rpm, None, False, acc=acc0, gyro=gyro0)
             return []
         self._once.active.discard("gap")
         assert self._att is not None  # set with the sample clock above
@@ -604,13 +613,13 @@ class LiveEstimator:
             self._restart()
             return None
         self._once.end("nopos", "position received: estimator running")
-        acc = self._acc_at(tk)
+        acc, gyro = self._imu_at(tk)
         if self.est.FUSES_IMU and acc is None:
             self._once.start("noimu", "the IMU stopped: restarting the estimator", logging.WARNING)
             self._restart()
             return None
         try:
-            pushed = self._stream.push(tk, q, rpm, prev, truth is not None, vel, acc=acc)
+            pushed = self._stream.push(tk, q, rpm, prev, truth is not None, vel, acc=acc, gyro=gyro)
         except (ValueError, TrainingError) as exc:
             self._count("estimator failures")
             self._once.start("fail", f"the estimator failed ({exc}): restarting")

@@ -39,7 +39,7 @@ from snmnn import _core
 from snmnn.baselines import causal_velocity
 from snmnn.contract import BaseEstimator, BaseStepper, Stream, as_logs, prepare_log
 from snmnn.odometry.fit import DynamicsFit, fit_dynamics, native_streams
-from snmnn.odometry.learned import INPUT_GROUPS, LearnedVelocity
+from snmnn.odometry.learned import INPUT_GROUPS, LearnedStream, LearnedVelocity
 
 if TYPE_CHECKING:
     from snmnn.logs import FlightLog
@@ -159,6 +159,7 @@ class OdometryStream(Stream):
         self._est = estimator
         self._model = estimator._core_model()
         self._fix_std = estimator.fix_std
+        self._learned = None if estimator.learned is None else LearnedStream(estimator.learned)
         self.reset()
 
     def reset(self) -> None:
@@ -166,6 +167,11 @@ class OdometryStream(Stream):
         self._x: np.ndarray | None = None
         self._p: np.ndarray | None = None
         self._last: np.ndarray | None = None
+        # the learned measurement of the previous sample (None for a chain's first: the
+        # offline filter fuses it from the second sample on)
+        self._z_prev: np.ndarray | None = None
+        if self._learned is not None:
+            self._learned.reset()
 
     @property
     def state(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -174,15 +180,19 @@ class OdometryStream(Stream):
 
     def push(self, t: float, quat: np.ndarray, rpm: np.ndarray, prev_pos: np.ndarray | None,
              trusted: bool, vel: np.ndarray | None = None,
-             acc: np.ndarray | None = None) -> np.ndarray | None:
+             acc: np.ndarray | None = None, gyro: np.ndarray | None = None) -> np.ndarray | None:
         if acc is None:
             raise ValueError("push: the odometry filter needs the accelerometer (acc, body FLU m/s^2) "
                              "at every sample")
         sample = (float(t), np.asarray(acc, dtype=np.float64).reshape(3),
                   np.asarray(quat, dtype=np.float64).reshape(4),
                   np.asarray(rpm, dtype=np.float64).reshape(4))
+        # the network sees every sample, the first of a chain included (its memory does offline)
+        z = None if self._learned is None else self._learned.push(sample[1], sample[2], sample[3], gyro)
         prev, self._prev = self._prev, sample
+        z_prev, self._z_prev = self._z_prev, z
         if prev is None:
+            self._z_prev = None
             return None
         if self._x is None or self._p is None:
             if not trusted or prev_pos is None:
@@ -200,6 +210,9 @@ class OdometryStream(Stream):
         chunk = _core.Odometry(self._model, np.array([prev[0], far]), np.stack([prev[1], sample[1]]),
                                np.stack([prev[2], sample[2]]), np.stack([prev[3], sample[3]]), None,
                                self._x, self._p)
+        gate = self._est.learned_gate
+        if z_prev is not None and self._learned is not None:
+            chunk.fuse_body_velocity(z_prev, self._learned.cov, gate)  # offline: before the fix
         if trusted and prev_pos is not None and (self._last is None or not np.array_equal(prev_pos, self._last)):
             chunk.fuse_position(np.asarray(prev_pos, dtype=np.float64), self._fix_std)
         chunk.advance(sample[0])
@@ -210,6 +223,8 @@ class OdometryStream(Stream):
         probe = _core.Odometry(self._model, np.array([sample[0], far]), np.stack([sample[1], sample[1]]),
                                np.stack([sample[2], sample[2]]), np.stack([sample[3], sample[3]]), None,
                                self._x, self._p)
+        if z is not None and self._learned is not None:
+            probe.fuse_body_velocity(z, self._learned.cov, gate)
         out = np.asarray(probe.state()[0])[0:3].copy()
         self._last = out.copy()
         return out
@@ -580,18 +595,17 @@ class OdometryEstimator(BaseEstimator):
                 is checked, not used.
 
         Raises:
-            RuntimeError: not fitted. ValueError: a different omega_max, or the
-                estimator has the learned measurement (its input windows are
-                built from a whole log; fly the filter without it).
+            RuntimeError: not fitted. ValueError: a different omega_max.
+
+        With the learned measurement every push needs the gyro too (when the
+        network's inputs include it): the stream runs its own copy of the
+        network over each sample's inputs (:class:`snmnn.odometry.learned.LearnedStream`).
         """
         self._check_fitted()
         om = float(self._core_model()["omega_max"])
         if omega_max is not None and abs(float(omega_max) - om) > 1e-9 * om:
             raise ValueError(f"omega_max: the filter was fitted with rotor speeds normalised by {om:g} "
                              f"rev/min, got {omega_max!r}")
-        if self.learned is not None:
-            raise ValueError("stream: the learned body-velocity measurement needs windows of a whole "
-                             "log; fly OdometryEstimator(learned=False)")
         return OdometryStream(self)
 
     # -- export ------------------------------------------------------------------------

@@ -51,7 +51,7 @@ from snmnn.odometry.fit import native_streams, white_std
 if TYPE_CHECKING:
     from snmnn.logs import FlightLog
 
-__all__ = ["INPUT_GROUPS", "LearnedVelocity", "body_velocity", "learned_inputs"]
+__all__ = ["INPUT_GROUPS", "LearnedStream", "LearnedVelocity", "body_velocity", "learned_inputs"]
 
 #: Input groups and their widths.
 INPUT_GROUPS: dict[str, int] = {"rpm": 4, "acc": 3, "gyro": 3, "gravity": 3}
@@ -59,14 +59,22 @@ INPUT_GROUPS: dict[str, int] = {"rpm": 4, "acc": 3, "gyro": 3, "gravity": 3}
 
 def _interval_means(t_native: np.ndarray, values: np.ndarray, t_grid: np.ndarray) -> np.ndarray:
     """Means of native samples over (t_{k-1}, t_k] for each grid time (the last sample at or before t_k
-    when the interval holds none)."""
+    when the interval holds none).
+
+    Each interval is summed on its own (not as a difference of running sums), so
+    an interval of one sample is that sample exactly: on a log whose native clock
+    is the estimator's the inputs are the samples, as :class:`LearnedStream`
+    builds them one at a time.
+    """
     hi = np.searchsorted(t_native, t_grid, side="right")  # samples with t_i <= t_k
     lo = np.concatenate([[max(hi[0] - 1, 0)], hi[:-1]])
-    c = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values, axis=0)])
     empty = hi <= lo
     lo = np.where(empty, np.maximum(hi - 1, 0), lo)
     hi = np.where(empty, lo + 1, hi)
-    return (c[hi] - c[lo]) / (hi - lo)[:, None]
+    # reduceat over [lo_k, hi_k) pairs; a zero row lets hi_k reach the end; odd results unused
+    padded = np.vstack([values, np.zeros((1, values.shape[1]))])
+    sums = np.add.reduceat(padded, np.column_stack([lo, hi]).ravel(), axis=0)[::2]
+    return sums / (hi - lo)[:, None]
 
 
 def learned_inputs(log: FlightLog, t_grid: np.ndarray, omega_max: float,
@@ -239,3 +247,61 @@ class LearnedVelocity:
                 raise ValueError("learned measurement: covariance or scaler shapes do not match the network")
             lv.cov = cov
         return lv
+
+
+class LearnedStream:
+    """The learned measurement fed one sample of the estimator's clock at a time
+    (the live stream's): the sample's inputs (the interval mean of
+    :func:`learned_inputs` is the sample itself), a copy of the network with its
+    own memory, and the calibrated covariance. On a log whose native clock is
+    the estimator's it equals :meth:`LearnedVelocity.measure` bit for bit.
+
+    Raises:
+        ValueError: the measurement is not fitted.
+    """
+
+    def __init__(self, learned: LearnedVelocity) -> None:
+        if learned.x_scaler is None or learned.y_scaler is None or learned.cov is None:
+            raise ValueError("learned measurement: not fitted (no scalers or covariance)")
+        self._lv = learned
+        meta, arrays = learned.net._state()
+        self._net = SNMNN._from_state(meta, arrays, source="learned measurement")
+        self.cov = np.array(learned.cov, dtype=np.float64)
+        self.needs_gyro = "gyro" in learned.groups
+
+    def reset(self) -> None:
+        """Clears the network's memory (a new chain)."""
+        self._net.reset()
+
+    def push(self, acc: np.ndarray, quat: np.ndarray, rpm: np.ndarray, gyro: np.ndarray | None) -> np.ndarray:
+        """The body velocity (3,) m/s measured at one sample.
+
+        Args:
+            acc: (3,) body specific force, m/s^2. quat: (4,) attitude (w, x, y, z).
+            rpm: (4,) rotor speeds, rev/min. gyro: (3,) body rates, rad/s
+                (needed when the inputs include the gyro).
+
+        Raises:
+            ValueError: the gyro is needed and missing, or an input is not finite.
+        """
+        lv = self._lv
+        assert lv.x_scaler is not None and lv.y_scaler is not None
+        cols = []
+        for g in lv.groups:
+            if g == "rpm":
+                cols.append(np.asarray(rpm, dtype=np.float64).reshape(4) / lv.omega_max)
+            elif g == "acc":
+                cols.append(np.asarray(acc, dtype=np.float64).reshape(3))
+            elif g == "gyro":
+                if gyro is None:
+                    raise ValueError("push: the learned measurement's inputs include the gyro (gyro, body "
+                                     "FLU rad/s) at every sample")
+                cols.append(np.asarray(gyro, dtype=np.float64).reshape(3))
+            else:  # "gravity": row 2 of R, as learned_inputs
+                cols.append(rotation_matrices(np.asarray(quat, dtype=np.float64).reshape(1, 4))[0, 2, :])
+        x = np.concatenate(cols)
+        if not np.all(np.isfinite(x)):
+            bad = [g for g, c in zip(lv.groups, cols) if not np.all(np.isfinite(c))]
+            raise ValueError(f"push: the learned measurement's inputs are not finite ({', '.join(bad)})")
+        z = lv.y_scaler.inverse(self._net.step(lv.x_scaler.transform(x)))
+        return np.asarray(z, dtype=np.float64)
