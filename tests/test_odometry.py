@@ -555,3 +555,79 @@ def test_c_export_equals_the_rust_filter(sim_est, sim_logs, tmp_path: Path) -> N
     np.testing.assert_allclose(c_states, xs, rtol=1e-9, atol=1e-9)
     with pytest.raises(ValueError, match="float64"):
         sim_est.export_c(tmp_path / "odo32.h", dtype="float32")
+
+
+LEARNED_DRIVER = r"""
+#include <stdio.h>
+#define ODO_IMPLEMENTATION
+#include "odo.h"
+#define ODO_NET_IMPLEMENTATION
+#include "odo_net.h"
+
+static int rd(double *v, size_t n) { return fread(v, sizeof(double), n, stdin) == n; }
+
+int main(void) {
+    /* hdr: n, n_fix, fix_std, gate, cov[9]; then x0, P0; records of 16 + ODO_NET_N_IN */
+    double hdr[13], x0[ODO_N], P0[ODO_N * ODO_N], r[16 + ODO_NET_N_IN], prev[16 + ODO_NET_N_IN], z[3];
+    odo_state s;
+    odo_net_state net;
+    if (!rd(hdr, 13) || !rd(x0, ODO_N) || !rd(P0, ODO_N * ODO_N)) return 2;
+    long n = (long)hdr[0], n_fix = (long)hdr[1];
+    odo_set(&s, x0, P0);
+    odo_net_init(&net);
+    for (long i = 0; i < n; i++) {
+        if (!rd(r, 16 + ODO_NET_N_IN)) return 3;
+        /* r: t, acc[3], quat[4], rpm[4], baro, pos[3], the network's raw inputs */
+        if (i > 0 && odo_propagate(&s, r[0] - prev[0], prev + 1, prev + 4) < 0) return 7;
+        if (odo_fuse_imu(&s, r + 1, r + 4, r + 8) < 0) return 4;
+        odo_net_step(&net, r + 16, z);  /* every sample: its memory sees the first too */
+        if (i > 0) {
+            if (odo_fuse_body_velocity(&s, z, hdr + 4, r + 4, hdr[3]) < 0) return 5;
+            fwrite(s.x, sizeof(double), ODO_N, stdout);
+            if (i <= n_fix && odo_fuse_position(&s, r + 13, hdr[2]) < 0) return 6;
+        }
+        for (int k = 0; k < 16 + ODO_NET_N_IN; k++) prev[k] = r[k];
+    }
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc/gcc/clang) on PATH")
+def test_c_export_with_the_learned_measurement_equals_the_rust_filter(learned_est, sim_logs,
+                                                                      tmp_path: Path) -> None:
+    # the filter's header and the network's, driven as a flight controller would: on a log whose
+    # native clock is the estimator's, the learned measurement is fused at every sample
+    log = sim_logs[0].resample(learned_est.rate_hz)
+    st = learned_est.stepper(log)
+    s = native_streams(log)
+    np.testing.assert_array_equal(s["t"], st.t)
+    assert st.body is not None and st.body_cov is not None
+    files = learned_est.export_c(tmp_path / "odo.h", name="odo")
+    assert files["network"] == tmp_path / "odo_net.h"
+    (tmp_path / "driver.c").write_text(LEARNED_DRIVER)
+    exe = tmp_path / "driver"
+    res = subprocess.run([str(CC), *CFLAGS, "-I", str(tmp_path), str(tmp_path / "driver.c"), "-o", str(exe), "-lm"],
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert res.returncode == 0 and res.stderr.strip() == "", res.stderr
+    lv = learned_est.learned
+    assert lv is not None and lv.cov is not None
+    x_in = learned_inputs(log, st.t, lv.omega_max, lv.groups)
+    n, n_fix = len(st.t), 200
+    rec = np.hstack([s["t"][:, None], s["acc"], s["quat"], s["rpm"], np.zeros((n, 1)), s["pos"], x_in])
+    gate = learned_est.learned_gate
+    payload = np.concatenate([[n, n_fix, learned_est.fix_std, gate], lv.cov.ravel(), st._x0, st._p0.ravel(),
+                              rec.ravel()])
+    out = subprocess.run([str(exe)], input=payload.astype("<f8").tobytes(), capture_output=True, timeout=60,
+                         check=False)
+    assert out.returncode == 0, out.stderr
+    c_states = np.frombuffer(out.stdout, dtype="<f8").reshape(n - 1, N_STATES)
+    # the Rust filter with the same measurement, without the barometer as the driver
+    core = _core.Odometry(learned_est._core_model(), s["t"], s["acc"], s["quat"], s["rpm"], None, st._x0, st._p0)
+    _, xs, _ = core.run(st.t[1:], fixes=s["pos"][1:n_fix + 1], fix_std=learned_est.fix_std, body=st.body[1:],
+                        body_cov=st.body_cov[1:], body_gate=gate, record_state=True)
+    np.testing.assert_allclose(c_states, xs, rtol=1e-9, atol=1e-9)
+    # and the measurement moved the dead reckoning (the test would not see a dropped update otherwise)
+    plain = _core.Odometry(learned_est._core_model(), s["t"], s["acc"], s["quat"], s["rpm"], None, st._x0, st._p0)
+    _, xp, _ = plain.run(st.t[1:], fixes=s["pos"][1:n_fix + 1], fix_std=learned_est.fix_std, record_state=True)
+    assert np.abs(xp[-1, :3] - xs[-1, :3]).max() > 1e-3

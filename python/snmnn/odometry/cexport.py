@@ -15,7 +15,11 @@ The header holds the fitted model as constants and the filter of
   rejects it.
 
 Per IMU sample i: ``propagate(t_i - t_{i-1}, f_{i-1}, q_{i-1})`` then
-``fuse_imu(f_i, q_i, rpm_i)`` (and ``fuse_baro`` when a new altitude came in).
+``fuse_imu(f_i, q_i, rpm_i)`` (and ``fuse_baro`` when a new altitude came in);
+with the learned measurement, at each sample of the estimator's clock the
+network's ``step`` on that sample's inputs (every sample, the first included)
+and ``fuse_body_velocity`` of its output (from the second sample on), before
+the sample's position fix.
 Every function runs in fixed time, allocates nothing and needs ``<math.h>``
 (``sqrt``) only. Functions return 1 on success (0: rejected by the gate) and
 -1 on a numerical failure (an innovation variance that is not positive, a
