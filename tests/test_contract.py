@@ -390,6 +390,10 @@ def test_odometry_stream_refuses_what_it_cannot_fly(fitted: dict[str, BaseEstima
         s.push(0.0, [1.0, 0, 0, 0], [1e4] * 4, None, False, acc=[0, 0, 9.8])
     with pytest.raises(ValueError, match="not finite.*acc"):
         s.push(0.0, [1.0, 0, 0, 0], [1e4] * 4, None, False, acc=[0, np.nan, 9.8], gyro=[0, 0, 0])
+    with pytest.raises(ValueError, match=r"gyro: expected shape \(3,\)"):
+        s.push(0.0, [1.0, 0, 0, 0], [1e4] * 4, None, False, acc=[0, 0, 9.8], gyro=[0, 0])
+    with pytest.raises(ValueError, match="gyro: expected 3 numbers"):
+        s.push(0.0, [1.0, 0, 0, 0], [1e4] * 4, None, False, acc=[0, 0, 9.8], gyro="fast")
 
 
 def _odometry_with_network(gamma: float | None, seed: int) -> BaseEstimator:

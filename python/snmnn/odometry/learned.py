@@ -249,6 +249,17 @@ class LearnedVelocity:
         return lv
 
 
+def _vector(name: str, value: Any, n: int) -> np.ndarray:
+    """A (n,) float64 copy of a pushed value, or a ValueError naming it."""
+    try:
+        v = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"push: {name}: expected {n} numbers, got {value!r}") from None
+    if v.shape != (n,):
+        raise ValueError(f"push: {name}: expected shape ({n},), got {v.shape}")
+    return v
+
+
 class LearnedStream:
     """The learned measurement fed one sample of the estimator's clock at a time
     (the live stream's): the sample's inputs (the interval mean of
@@ -289,16 +300,16 @@ class LearnedStream:
         cols = []
         for g in lv.groups:
             if g == "rpm":
-                cols.append(np.asarray(rpm, dtype=np.float64).reshape(4) / lv.omega_max)
+                cols.append(_vector("rpm", rpm, 4) / lv.omega_max)
             elif g == "acc":
-                cols.append(np.asarray(acc, dtype=np.float64).reshape(3))
+                cols.append(_vector("acc", acc, 3))
             elif g == "gyro":
                 if gyro is None:
                     raise ValueError("push: the learned measurement's inputs include the gyro (gyro, body "
                                      "FLU rad/s) at every sample")
-                cols.append(np.asarray(gyro, dtype=np.float64).reshape(3))
+                cols.append(_vector("gyro", gyro, 3))
             else:  # "gravity": row 2 of R, as learned_inputs
-                cols.append(rotation_matrices(np.asarray(quat, dtype=np.float64).reshape(1, 4))[0, 2, :])
+                cols.append(rotation_matrices(_vector("quat", quat, 4)[None, :])[0, 2, :])
         x = np.concatenate(cols)
         if not np.all(np.isfinite(x)):
             bad = [g for g, c in zip(lv.groups, cols) if not np.all(np.isfinite(c))]
