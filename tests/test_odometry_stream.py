@@ -42,9 +42,10 @@ def _stream_and_stepper(est: OdometryEstimator, log: snmnn.FlightLog, outage_s: 
     x_off, p_off = st.state()
     v0 = causal_velocity(lg)[0]  # what the offline filter starts from
     baro = None if lg.baro_alt is None else np.asarray(lg.baro_alt, dtype=np.float64)
+    gyro = lg.gyro if est.learned is not None else None
     s = est.stream()
     assert s.push(lg.t[0], lg.quat[0], lg.rpm[0], None, False, acc=lg.acc[0],
-                  baro=None if baro is None else baro[0]) is None
+                  gyro=None if gyro is None else gyro[0], baro=None if baro is None else baro[0]) is None
     assert s.state is None
     out = []
     own = None
@@ -52,7 +53,8 @@ def _stream_and_stepper(est: OdometryEstimator, log: snmnn.FlightLog, outage_s: 
         trusted = k <= j0 + 1
         prev = st.truth[k - 1] if trusted else own
         own = s.push(lg.t[k], lg.quat[k], lg.rpm[k], prev, trusted, v0 if k == 1 else None,
-                     acc=lg.acc[k], baro=None if baro is None else baro[k])
+                     acc=lg.acc[k], gyro=None if gyro is None else gyro[k],
+                     baro=None if baro is None else baro[k])
         out.append(own)
     assert s.state is not None
     np.testing.assert_array_equal(s.state[0], x_off)
@@ -80,6 +82,19 @@ def test_stream_is_the_stepper_bit_for_bit_on_a_simulated_flight(sim_est, sim_fl
     out, offline, _ = _stream_and_stepper(sim_est, log, outage_s=5.0)
     assert len(out) > 500
     np.testing.assert_array_equal(out, offline)
+
+
+@pytest.mark.parametrize("with_baro", [True, False])
+def test_with_the_learned_measurement_too(sim_flight, with_baro) -> None:
+    est = OdometryEstimator(rate_hz=RATE, learned=True, gamma=1.0, hidden=[8], seed=0)
+    est.fit([simulate("random", 20.0, seed=61), simulate("circle", 12.0, seed=62)], epochs=1,
+            progress=False)
+    log = sim_flight if with_baro else _without_baro(sim_flight)
+    out, offline, s = _stream_and_stepper(est, log, outage_s=5.0)
+    np.testing.assert_array_equal(out, offline)
+    st = est.stepper(log)
+    st.free(int(np.searchsorted(st.t, st.t[0] + 5.0, side="right")) - 1)
+    assert s._core is not None and s._core.rejected == st.rejected
 
 
 def test_the_barometer_changes_the_track(sim_est, sim_flight) -> None:
@@ -175,7 +190,7 @@ def test_a_bad_first_sample_is_named_at_its_push(sim_est) -> None:
         s.push(0.02, [1.0, 0, 0, 0], [1e4] * 4, None, False, acc=[0, 0, 9.8])
     with pytest.raises(ValueError, match=r"prev_pos.*\(3,\)"):
         s.push(0.02, [1.0, 0, 0, 0], [1e4] * 4, [0.0, 0.0], True, acc=[0, 0, 9.8])
-    with pytest.raises(ValueError, match="prev_pos.*finite"):
+    with pytest.raises(ValueError, match="not finite.*prev_pos"):
         s.push(0.02, [1.0, 0, 0, 0], [1e4] * 4, [0.0, np.nan, 0.0], True, acc=[0, 0, 9.8])
     with pytest.raises(ValueError, match=r"vel.*\(3,\)"):
         s.push(0.02, [1.0, 0, 0, 0], [1e4] * 4, [0.0, 0.0, 0.0], True, vel=[1.0], acc=[0, 0, 9.8])

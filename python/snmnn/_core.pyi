@@ -266,7 +266,12 @@ class OdometryStep:
         baro: float | None = None,
         fix: npt.ArrayLike | None = None,
         fix_std: float = 0.01,
+        body: npt.ArrayLike | None = None,
+        body_cov: npt.NDArray[np.float64] | None = None,
+        body_gate: float = ...,
     ) -> npt.NDArray[np.float64]: ...
+    @property
+    def rejected(self) -> int: ...
 
 # Exogenous feature row (src/python/features.rs)
 

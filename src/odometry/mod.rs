@@ -70,7 +70,7 @@ mod tests;
 pub use filter::{Filter, Matrix, Vector};
 pub use model::{DragModel, Model, Noise};
 pub use run::{Odometry, Streams};
-pub use step::{OdometryStep, Sample};
+pub use step::{BodyVelocity, OdometryStep, Sample};
 
 /// Number of states.
 pub const N: usize = 16;

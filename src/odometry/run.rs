@@ -224,6 +224,52 @@ pub(super) fn fuse_fix(filter: &mut Filter, z: &[f64; 3], std: f64) -> Result<()
     filter.check_finite()
 }
 
+/// The attitude a fraction `a` (0..1) of the way from unit quaternion `q0` to
+/// `q1` (the shorter way): the quaternions linearly interpolated and normalised.
+pub(super) fn attitude_between(q0: &[f64; 4], q1: &[f64; 4], a: f64) -> Matrix3<f64> {
+    let mut q1 = *q1;
+    if q0.iter().zip(&q1).map(|(x, y)| x * y).sum::<f64>() < 0.0 {
+        q1.iter_mut().for_each(|v| *v = -*v);
+    }
+    let mut q = [0.0; 4];
+    for k in 0..4 {
+        q[k] = (1.0 - a) * q0[k] + a * q1[k];
+    }
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    q.iter_mut().for_each(|v| *v /= norm);
+    rotation(&q)
+}
+
+/// Checks a body-velocity measurement's arguments (finite values, a gate > 0).
+pub(super) fn check_body(z: &[f64; 3], cov: &[f64; 9], gate: f64) -> Result<()> {
+    check_finite("body velocity", z)?;
+    check_finite("body velocity covariance", cov)?;
+    if gate.is_nan() || gate <= 0.0 {
+        return Err(Error::invalid("gate", format!("must be > 0, got {gate}")));
+    }
+    Ok(())
+}
+
+/// Fuses a checked body-frame velocity `z` (m/s) with covariance `cov`
+/// (row-major 3 x 3) against the attitude `rot`, unless the innovation gate
+/// rejects it (then `rejected` is counted); returns whether it was fused.
+pub(super) fn fuse_body(
+    filter: &mut Filter,
+    z: &[f64; 3],
+    cov: &[f64; 9],
+    rot: &Matrix3<f64>,
+    gate: f64,
+    rejected: &mut usize,
+) -> Result<bool> {
+    let c = Matrix3::from_row_slice(cov);
+    let fused = filter.update_body_velocity(&Vector3::new(z[0], z[1], z[2]), &c, rot, gate)?;
+    if !fused {
+        *rejected += 1;
+    }
+    filter.check_finite()?;
+    Ok(fused)
+}
+
 /// Rotation matrix (body -> world) of a unit quaternion (w, x, y, z).
 pub fn rotation(q: &[f64; 4]) -> Matrix3<f64> {
     UnitQuaternion::new_unchecked(Quaternion::new(q[0], q[1], q[2], q[3]))
@@ -368,17 +414,7 @@ impl Odometry {
         };
         let t0 = s.t[i];
         let a = ((self.time - t0) / (t1 - t0)).clamp(0.0, 1.0);
-        let (q0, mut q1) = (s.quat[i], s.quat[i + 1]);
-        if q0.iter().zip(&q1).map(|(x, y)| x * y).sum::<f64>() < 0.0 {
-            q1.iter_mut().for_each(|v| *v = -*v);
-        }
-        let mut q = [0.0; 4];
-        for k in 0..4 {
-            q[k] = (1.0 - a) * q0[k] + a * q1[k];
-        }
-        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        q.iter_mut().for_each(|v| *v /= norm);
-        rotation(&q)
+        attitude_between(&s.quat[i], &s.quat[i + 1], a)
     }
 
     /// Fuses a position fix at the filter's time.
@@ -392,21 +428,9 @@ impl Odometry {
     ///
     /// Returns whether it was fused.
     pub fn fuse_body_velocity(&mut self, z: &[f64; 3], cov: &[f64; 9], gate: f64) -> Result<bool> {
-        check_finite("body velocity", z)?;
-        check_finite("body velocity covariance", cov)?;
-        if gate.is_nan() || gate <= 0.0 {
-            return Err(Error::invalid("gate", format!("must be > 0, got {gate}")));
-        }
+        check_body(z, cov, gate)?;
         let rot = self.attitude();
-        let c = Matrix3::from_row_slice(cov);
-        let fused =
-            self.filter
-                .update_body_velocity(&Vector3::new(z[0], z[1], z[2]), &c, &rot, gate)?;
-        if !fused {
-            self.rejected += 1;
-        }
-        self.filter.check_finite()?;
-        Ok(fused)
+        fuse_body(&mut self.filter, z, cov, &rot, gate, &mut self.rejected)
     }
 
     /// Runs over output times: at each `times[j]` the filter advances, fuses

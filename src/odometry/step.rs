@@ -8,7 +8,10 @@
 //! sample's time (and the velocity prior over that interval), then fuse the
 //! new sample's rotor drag, thrust and barometer. A position fix for the
 //! previous sample is fused first when given, where
-//! [`Odometry::run`](super::Odometry::run) fuses one after recording. The
+//! [`Odometry::run`](super::Odometry::run) fuses one after recording, and a
+//! body-velocity measurement of the new sample last, as `run` fuses one
+//! before recording (against the sample's attitude, as `run` interpolates
+//! it at a native sample's time). The
 //! update code is [`Odometry`](super::Odometry)'s own, so a stream of samples
 //! gives the offline filter's bits (tested below), and a step allocates
 //! nothing: the state is fixed-size.
@@ -17,7 +20,10 @@ use nalgebra::{Matrix3, Vector3};
 
 use super::filter::{Filter, Matrix, Vector};
 use super::model::Model;
-use super::run::{fuse_fix, fuse_measurements, normalise_quat, propagate_held, rotation};
+use super::run::{
+    attitude_between, check_body, fuse_body, fuse_fix, fuse_measurements, normalise_quat,
+    propagate_held, rotation,
+};
 use crate::error::{check_finite, Error, Result};
 
 /// One native sample, checked: time, specific force, attitude, rotor speeds
@@ -26,6 +32,7 @@ use crate::error::{check_finite, Error, Result};
 pub struct Sample {
     t: f64,
     acc: Vector3<f64>,
+    quat: [f64; 4],
     rot: Matrix3<f64>,
     rpm: [f64; 4],
     baro: Option<f64>,
@@ -71,6 +78,7 @@ impl Sample {
         Ok(Sample {
             t,
             acc: Vector3::new(acc[0], acc[1], acc[2]),
+            quat: q,
             rot: rotation(&q),
             rpm,
             baro,
@@ -83,6 +91,19 @@ impl Sample {
     }
 }
 
+/// A body-frame velocity measurement: velocity (m/s), its covariance
+/// (row-major 3 x 3, (m/s)^2) and the innovation gate (standard deviations;
+/// infinite: none).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyVelocity {
+    /// Velocity, body frame, m/s.
+    pub z: [f64; 3],
+    /// Covariance, row-major 3 x 3, (m/s)^2.
+    pub cov: [f64; 9],
+    /// Innovation gate, standard deviations of the normalised innovation.
+    pub gate: f64,
+}
+
 /// The filter stepped one native sample at a time.
 #[derive(Debug, Clone)]
 pub struct OdometryStep {
@@ -91,6 +112,7 @@ pub struct OdometryStep {
     acc: Vector3<f64>,
     rot: Matrix3<f64>,
     last_baro: Option<f64>,
+    rejected: usize,
 }
 
 impl OdometryStep {
@@ -108,6 +130,7 @@ impl OdometryStep {
             acc: first.acc,
             rot: first.rot,
             last_baro: None,
+            rejected: 0,
         };
         s.fuse(first)?;
         Ok(s)
@@ -123,6 +146,7 @@ impl OdometryStep {
         self.acc = first.acc;
         self.rot = first.rot;
         self.last_baro = None;
+        self.rejected = 0;
         self.fuse(first)
     }
 
@@ -148,6 +172,11 @@ impl OdometryStep {
         &self.filter
     }
 
+    /// Body-velocity measurements rejected by the innovation gate since the last reset.
+    pub fn rejected(&self) -> usize {
+        self.rejected
+    }
+
     /// Fuses a position fix `z` (ENU m) with `std` m per axis at the last sample's time.
     ///
     /// # Errors
@@ -158,16 +187,23 @@ impl OdometryStep {
 
     /// One sample: fuses `fix` (a position, ENU m, and its std, m) at the
     /// last sample's time when given, propagates with the last sample's
-    /// specific force and attitude to `s`'s time, then fuses `s`'s
-    /// measurements; `s` is held for the next step.
+    /// specific force and attitude to `s`'s time, fuses `s`'s measurements,
+    /// then `body` (`s`'s body velocity) when given and inside its gate; `s`
+    /// is held for the next step.
     ///
     /// The arguments are checked before the state changes.
     ///
     /// # Errors
     /// `s` not after the last sample, a non-finite fix or a `std` not
+    /// positive, a non-finite body velocity or covariance or a gate not
     /// positive, or a numerical failure (the state is then not usable:
     /// start again with [`OdometryStep::reset`]).
-    pub fn step(&mut self, s: &Sample, fix: Option<(&[f64; 3], f64)>) -> Result<()> {
+    pub fn step(
+        &mut self,
+        s: &Sample,
+        fix: Option<(&[f64; 3], f64)>,
+        body: Option<&BodyVelocity>,
+    ) -> Result<()> {
         if s.t <= self.time {
             // finite: checked by Sample::new
             return Err(Error::invalid(
@@ -186,13 +222,31 @@ impl OdometryStep {
                     format!("must be > 0 and finite, got {std}"),
                 ));
             }
+        }
+        if let Some(b) = body {
+            check_body(&b.z, &b.cov, b.gate)?;
+        }
+        if let Some((z, std)) = fix {
             self.fuse_position(z, std)?;
         }
         propagate_held(&mut self.filter, s.t - self.time, &self.acc, &self.rot)?;
         self.time = s.t;
         self.acc = s.acc;
         self.rot = s.rot;
-        self.fuse(s)
+        self.fuse(s)?;
+        if let Some(b) = body {
+            // the attitude at a native sample's time, as Odometry::attitude interpolates it
+            let rot = attitude_between(&s.quat, &s.quat, 0.0);
+            fuse_body(
+                &mut self.filter,
+                &b.z,
+                &b.cov,
+                &rot,
+                b.gate,
+                &mut self.rejected,
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -280,23 +334,38 @@ mod tests {
     fn stepping_samples_is_the_offline_run_bit_for_bit() {
         let n = 400;
         let data = flight(n);
-        for baro in [false, true] {
+        // a body velocity at every sample, now and then far off (the gate rejects those)
+        let z: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                let off = if i % 37 == 5 { 3.0 } else { 0.0 };
+                [0.4 + 0.01 * (i as f64).sin() + off, -0.02, 0.01]
+            })
+            .collect();
+        let c: Vec<[f64; 9]> = (0..n)
+            .map(|i| {
+                let v = 0.01 + 1e-4 * i as f64;
+                [v, 0.002, 0.0, 0.002, v, 0.001, 0.0, 0.001, 2.0 * v]
+            })
+            .collect();
+        let gate = 3.0;
+        for (baro, with_body) in [(false, false), (true, false), (false, true), (true, true)] {
             let (t, acc, quat, rpm, b) = &data;
             let streams = Streams::new(t, acc, quat, rpm, baro.then_some(b.as_slice())).unwrap();
             let mut off = Odometry::new(model(baro), streams, x0(), p0()).unwrap();
             let fixes: Vec<[f64; 3]> = (0..n).map(|i| [1.0 + 0.01 * i as f64, 0.0, 0.5]).collect();
+            let body = |a: usize, e: usize| with_body.then(|| (&z[a..e], &c[a..e]));
             let mut offline = Vec::new();
             // fixes while the position is there (first half), then dead reckoning
             off.run(
                 &t[1..n / 2],
                 &fixes[1..n / 2],
                 0.02,
-                None,
-                f64::INFINITY,
+                body(1, n / 2),
+                gate,
                 |_, f| offline.push(f.x),
             )
             .unwrap();
-            off.run(&t[n / 2..], &[], 0.02, None, f64::INFINITY, |_, f| {
+            off.run(&t[n / 2..], &[], 0.02, body(n / 2, n), gate, |_, f| {
                 offline.push(f.x)
             })
             .unwrap();
@@ -307,15 +376,23 @@ mod tests {
                 let fix = (1..n / 2)
                     .contains(&(i - 1))
                     .then_some((&fixes[i - 1], 0.02));
-                on.step(&sample(&data, i, baro), fix).unwrap();
+                let bv = BodyVelocity {
+                    z: z[i],
+                    cov: c[i],
+                    gate,
+                };
+                on.step(&sample(&data, i, baro), fix, with_body.then_some(&bv))
+                    .unwrap();
                 online.push(on.filter().x);
             }
             assert_eq!(online.len(), offline.len());
             for (a, b) in online.iter().zip(&offline) {
-                assert_eq!(a, b, "baro {baro}");
+                assert_eq!(a, b, "baro {baro}, body {with_body}");
             }
             assert_eq!(on.filter().p, off.filter().p);
             assert_eq!(on.time(), off.time());
+            assert_eq!(on.rejected(), off.rejected());
+            assert_eq!(on.rejected() > 0, with_body);
         }
     }
 
@@ -324,13 +401,13 @@ mod tests {
         let data = flight(20);
         let mut a = OdometryStep::new(model(true), x0(), p0(), &sample(&data, 0, true)).unwrap();
         for i in 1..10 {
-            a.step(&sample(&data, i, true), None).unwrap();
+            a.step(&sample(&data, i, true), None, None).unwrap();
         }
         a.reset(x0(), p0(), &sample(&data, 10, true)).unwrap();
         let mut b = OdometryStep::new(model(true), x0(), p0(), &sample(&data, 10, true)).unwrap();
         for i in 11..20 {
-            a.step(&sample(&data, i, true), None).unwrap();
-            b.step(&sample(&data, i, true), None).unwrap();
+            a.step(&sample(&data, i, true), None, None).unwrap();
+            b.step(&sample(&data, i, true), None, None).unwrap();
         }
         assert_eq!(a.filter().x, b.filter().x);
         assert_eq!(a.filter().p, b.filter().p);
@@ -358,12 +435,26 @@ mod tests {
             (&s1, Some((&[0.0, 0.0, 0.0], f64::NAN))),  // a NaN std
         ] {
             assert!(matches!(
-                f.step(s, fix),
+                f.step(s, fix, None),
                 Err(Error::InvalidArgument { .. } | Error::NonFinite { .. })
             ));
             assert_eq!((f.filter().x, f.filter().p, f.time()), before);
         }
-        f.step(&s1, Some((&[0.0, 0.0, 0.0], 0.02))).unwrap();
+        let nan_body = BodyVelocity {
+            z: [0.0, f64::NAN, 0.0],
+            cov: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            gate: 3.0,
+        };
+        let no_gate = BodyVelocity {
+            gate: 0.0,
+            z: [0.0; 3],
+            ..nan_body
+        };
+        for body in [&nan_body, &no_gate] {
+            assert!(f.step(&s1, None, Some(body)).is_err());
+            assert_eq!((f.filter().x, f.filter().p, f.time()), before);
+        }
+        f.step(&s1, Some((&[0.0, 0.0, 0.0], 0.02)), None).unwrap();
         assert_eq!(f.time(), 0.01);
         assert_eq!(f.filter().x.len(), N);
     }

@@ -11,7 +11,8 @@ use pyo3::types::{PyDict, PyTuple};
 use super::arrays::vector;
 use super::errors::describe;
 use crate::odometry::{
-    DragModel, Filter, Matrix, Model, Noise, Odometry, OdometryStep, Sample, Streams, Vector, N,
+    BodyVelocity, DragModel, Filter, Matrix, Model, Noise, Odometry, OdometryStep, Sample, Streams,
+    Vector, N,
 };
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -278,6 +279,28 @@ fn sample_from(
     let quat = vector::<4>("quat", quat)?;
     let rpm = vector::<4>("rpm", rpm)?;
     Ok(Sample::new(t, acc, quat, rpm, baro)?)
+}
+
+/// A (3, 3) float64 array as row-major values.
+fn matrix3(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; 9]> {
+    let arr: PyReadonlyArray2<'_, f64> = obj.extract().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "{name}: expected a float64 numpy array of shape (3, 3), got {}",
+            describe(obj)
+        ))
+    })?;
+    let view = arr.as_array();
+    if view.dim() != (3, 3) {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected shape (3, 3), got {:?}",
+            view.dim()
+        )));
+    }
+    let mut out = [0.0; 9];
+    for (d, s) in out.iter_mut().zip(view.iter()) {
+        *d = *s;
+    }
+    Ok(out)
 }
 
 fn fixed<const K: usize>(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; K]> {
@@ -584,10 +607,19 @@ impl PyOdometryStep {
         state_to(py, self.inner.filter())
     }
 
+    /// Body-velocity measurements rejected by the gate since the last reset.
+    #[getter]
+    fn rejected(&self) -> usize {
+        self.inner.rejected()
+    }
+
     /// One sample: fuses `fix` (3,) ENU m with `fix_std` m per axis at the
     /// last sample's time when given, propagates to `t` (s, after the last
-    /// sample) with the last sample's specific force and attitude, and fuses
-    /// this sample's measurements (arguments as the constructor's).
+    /// sample) with the last sample's specific force and attitude, fuses
+    /// this sample's measurements (arguments as the constructor's), then
+    /// this sample's body velocity `body` (3,) m/s with `body_cov` (3, 3)
+    /// (m/s)^2 when given, unless its normalised innovation exceeds
+    /// `body_gate`^2 (counted in `rejected`).
     ///
     /// Returns:
     ///     (3,) float64 the position at `t`, ENU m.
@@ -595,9 +627,10 @@ impl PyOdometryStep {
     /// Raises:
     ///     ValueError: a wrong shape, a non-finite value, a quaternion far
     ///         from unit norm, a negative rotor speed, `t` not after the last
-    ///         sample, `fix_std` not positive (the state is left as it was).
-    ///         TypeError: an argument that is not an array of numbers.
-    #[pyo3(signature = (t, acc, quat, rpm, baro=None, fix=None, fix_std=0.01))]
+    ///         sample, `fix_std` or `body_gate` not positive, `body` without
+    ///         `body_cov` (the state is left as it was). TypeError: an
+    ///         argument that is not an array of numbers.
+    #[pyo3(signature = (t, acc, quat, rpm, baro=None, fix=None, fix_std=0.01, body=None, body_cov=None, body_gate=f64::INFINITY))]
     #[allow(clippy::too_many_arguments)]
     fn step<'py>(
         &mut self,
@@ -609,13 +642,29 @@ impl PyOdometryStep {
         baro: Option<f64>,
         fix: Option<&Bound<'py, PyAny>>,
         fix_std: f64,
+        body: Option<&Bound<'py, PyAny>>,
+        body_cov: Option<&Bound<'py, PyAny>>,
+        body_gate: f64,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let s = sample_from(t, acc, quat, rpm, baro)?;
         let fix = fix.map(|f| vector::<3>("fix", f)).transpose()?;
+        let body = match (body, body_cov) {
+            (None, None) => None,
+            (Some(z), Some(c)) => Some(BodyVelocity {
+                z: vector::<3>("body", z)?,
+                cov: matrix3("body_cov", c)?,
+                gate: body_gate,
+            }),
+            _ => {
+                return Err(PyValueError::new_err(
+                    "body and body_cov: give both or neither",
+                ))
+            }
+        };
         let inner = &mut self.inner;
         let pos = py.detach(|| {
             inner
-                .step(&s, fix.as_ref().map(|z| (z, fix_std)))
+                .step(&s, fix.as_ref().map(|z| (z, fix_std)), body.as_ref())
                 .map(|()| {
                     let x = &inner.filter().x;
                     [x[0], x[1], x[2]]

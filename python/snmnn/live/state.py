@@ -242,7 +242,8 @@ class LiveEstimator:
         self._origin_src = "argument" if config.origin is not None else None
         self._sysid = config.system_id
         self._pos: deque[tuple[float, np.ndarray, np.ndarray | None]] = deque(maxlen=64)
-        self._imu: deque[tuple[float, np.ndarray]] = deque(maxlen=64)
+        # (t, accelerometer FLU, gyro FLU or None)
+        self._imu: deque[tuple[float, np.ndarray, np.ndarray | None]] = deque(maxlen=64)
         self._imu_highres = False
         self._baro: deque[tuple[float, float]] = deque(maxlen=64)
         self._baro_highres = False
@@ -351,10 +352,11 @@ class LiveEstimator:
                 if getattr(msg, "index", 0) == 0:
                     self.on_rpm([abs(v) for v in msg.rpm], now)
             elif kind == "HIGHRES_IMU":
-                fields = getattr(msg, "fields_updated", 7)
-                if getattr(msg, "id", 0) == 0 and (fields & 7) == 7:
-                    self.on_imu(msg.time_usec / 1e6, (msg.xacc, msg.yacc, msg.zacc))
-                if getattr(msg, "id", 0) == 0 and fields & 0x800:
+                updated = getattr(msg, "fields_updated", 63)  # bits 0-2 accelerometer, 3-5 gyro
+                if getattr(msg, "id", 0) == 0 and (updated & 7) == 7:
+                    gyro = (msg.xgyro, msg.ygyro, msg.zgyro) if (updated & 56) == 56 else None
+                    self.on_imu(msg.time_usec / 1e6, (msg.xacc, msg.yacc, msg.zacc), gyro)
+                if getattr(msg, "id", 0) == 0 and updated & 0x800:  # bit 11 pressure_alt
                     self.on_baro(msg.time_usec / 1e6, msg.pressure_alt)
             elif kind == "SCALED_PRESSURE" and not self._baro_highres:
                 p_pa = float(msg.press_abs) * 100.0
@@ -363,7 +365,7 @@ class LiveEstimator:
             elif kind == "SCALED_IMU" and not self._imu_highres:
                 g = 9.80665e-3  # milli-g
                 self.on_imu(msg.time_boot_ms / 1e3, (msg.xacc * g, msg.yacc * g, msg.zacc * g),
-                            highres=False)
+                            (msg.xgyro * 1e-3, msg.ygyro * 1e-3, msg.zgyro * 1e-3), highres=False)
             elif kind == "LOCAL_POSITION_NED":
                 if self.cfg.position == "local":
                     self.on_local_position(msg.time_boot_ms / 1e3, (msg.x, msg.y, msg.z),
@@ -381,20 +383,26 @@ class LiveEstimator:
             self._count(f"malformed {kind}")
         return []
 
-    def on_imu(self, t: float, acc_frd: Any, *, highres: bool = True) -> None:
-        """Accelerometer specific force (3, body FRD, m/s^2) at vehicle time ``t``
-        (HIGHRES_IMU, else SCALED_IMU); the estimators that propagate the IMU get it
-        interpolated onto their clock."""
+    def on_imu(self, t: float, acc_frd: Any, gyro_frd: Any = None, *, highres: bool = True) -> None:
+        """Accelerometer specific force (3, body FRD, m/s^2) and, when given, gyro rates
+        (3, body FRD, rad/s) at vehicle time ``t`` (HIGHRES_IMU, else SCALED_IMU); the
+        estimators that propagate the IMU get them interpolated onto their clock."""
         a = np.asarray(acc_frd, dtype=np.float64)
         if a.shape != (3,) or not np.all(np.isfinite(a)) or not math.isfinite(t):
             self._count("dropped IMU (NaN)")
             return
+        w = None
+        if gyro_frd is not None:
+            w = np.asarray(gyro_frd, dtype=np.float64)
+            if w.shape != (3,) or not np.all(np.isfinite(w)):
+                self._count("dropped gyro (NaN)")
+                w = None
         if highres:
             self._imu_highres = True
         if self._imu and t <= self._imu[-1][0] + _EPS_T:
             self._count("dropped IMU (late or duplicate)")
             return
-        self._imu.append((t, frd_to_flu(a)))
+        self._imu.append((t, frd_to_flu(a), None if w is None else frd_to_flu(w)))
 
     def on_baro(self, t: float, alt: float, *, highres: bool = True) -> None:
         """Barometric altitude (m, any constant offset) at vehicle time ``t``
@@ -411,25 +419,30 @@ class LiveEstimator:
             return
         self._baro.append((t, float(alt)))
 
-    def _acc_at(self, t: float) -> np.ndarray | None:
-        """The accelerometer (body FLU) at vehicle time t (:meth:`_held_at`)."""
-        return self._held_at(self._imu, t)
-
     def _baro_at(self, t: float) -> float | None:
-        """The barometric altitude at vehicle time t (:meth:`_held_at`)."""
-        return self._held_at(self._baro, t)
-
-    def _held_at(self, buf: deque[Any], t: float) -> Any:
-        """A buffered stream at vehicle time t: interpolated between the samples around
-        it, the last one held up to ``pos_hold_s`` after it; None if unknown."""
-        for i in range(len(buf) - 1, -1, -1):
-            ti, ai = buf[i]
+        """The barometric altitude at vehicle time t, as :meth:`_imu_at` (None if unknown)."""
+        for i in range(len(self._baro) - 1, -1, -1):
+            ti, hi = self._baro[i]
             if ti <= t + _EPS_T:
-                if i + 1 < len(buf):
-                    tj, aj = buf[i + 1]
-                    return ai + (t - ti) / (tj - ti) * (aj - ai)
-                return ai if t - ti <= self.cfg.pos_hold_s else None
+                if i + 1 < len(self._baro):
+                    tj, hj = self._baro[i + 1]
+                    return hi + (t - ti) / (tj - ti) * (hj - hi)
+                return hi if t - ti <= self.cfg.pos_hold_s else None
         return None
+
+    def _imu_at(self, t: float) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(accelerometer, gyro), body FLU, at vehicle time t: interpolated between the IMU
+        samples around it, the last one held up to ``pos_hold_s`` after it; None where
+        unknown (the gyro also when a bracketing sample has none)."""
+        for i in range(len(self._imu) - 1, -1, -1):
+            ti, ai, wi = self._imu[i]
+            if ti <= t + _EPS_T:
+                if i + 1 < len(self._imu):
+                    tj, aj, wj = self._imu[i + 1]
+                    f = (t - ti) / (tj - ti)
+                    return ai + f * (aj - ai), None if wi is None or wj is None else wi + f * (wj - wi)
+                return (ai, wi) if t - ti <= self.cfg.pos_hold_s else (None, None)
+        return None, None
 
     def on_rpm(self, rpm: Any, now: float) -> None:
         """Rotor speeds (4, rev/min) received at ``now``."""
@@ -569,14 +582,14 @@ class LiveEstimator:
             self._k = 0
             self._att = (t, q_enu, rpm)
             # sample 0: sets the estimator's references (quaternion sign, yaw, thrust)
-            acc0 = self._acc_at(t)
+            acc0, gyro0 = self._imu_at(t)
             if self.est.FUSES_IMU and acc0 is None:
                 self._once.start("noimu", "no IMU (HIGHRES_IMU / SCALED_IMU) yet: the estimator "
                                           "propagates the accelerometer; waiting", logging.INFO)
                 self._t0 = None
                 return []
             self._once.end("noimu", "IMU received")
-            self._stream.push(t, q_enu, rpm, None, False, acc=acc0, baro=self._baro_at(t))
+            self._stream.push(t, q_enu, rpm, None, False, acc=acc0, gyro=gyro0, baro=self._baro_at(t))
             return []
         self._once.active.discard("gap")
         assert self._att is not None  # set with the sample clock above
@@ -643,13 +656,13 @@ class LiveEstimator:
             self._restart()
             return None
         self._once.end("nopos", "position received: estimator running")
-        acc = self._acc_at(tk)
+        acc, gyro = self._imu_at(tk)
         if self.est.FUSES_IMU and acc is None:
             self._once.start("noimu", "the IMU stopped: restarting the estimator", logging.WARNING)
             self._restart()
             return None
         try:
-            pushed = self._stream.push(tk, q, rpm, prev, truth is not None, vel, acc=acc,
+            pushed = self._stream.push(tk, q, rpm, prev, truth is not None, vel, acc=acc, gyro=gyro,
                                        baro=self._baro_at(tk))
         except (ValueError, TrainingError) as exc:
             self._count("estimator failures")

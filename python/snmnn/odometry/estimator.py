@@ -39,7 +39,8 @@ from snmnn import _core
 from snmnn.baselines import causal_velocity
 from snmnn.contract import BaseEstimator, BaseStepper, Stream, as_logs, prepare_log
 from snmnn.odometry.fit import DynamicsFit, fit_dynamics, native_streams
-from snmnn.odometry.learned import INPUT_GROUPS, LearnedVelocity
+from snmnn.odometry.learned import INPUT_GROUPS, LearnedStream, LearnedVelocity
+from snmnn.odometry.learned import _vector as pushed_vector
 
 if TYPE_CHECKING:
     from snmnn.logs import FlightLog
@@ -162,6 +163,12 @@ class OdometryStream(Stream):
     starts without a barometric altitude flies without one: altitudes pushed
     later in it are not fused (a restart, :meth:`reset`, aligns again); within
     a chain that has one, a push without one fuses none at that sample.
+
+    With the learned measurement, its network
+    (:class:`snmnn.odometry.learned.LearnedStream`) sees every pushed sample and
+    its body velocity is fused at each sample after the filter's first, after
+    that sample's dynamics, as offline. A push that raises leaves the filter as
+    it was (the network may have seen the sample: restart the chain).
     """
 
     def __init__(self, estimator: OdometryEstimator) -> None:
@@ -169,6 +176,8 @@ class OdometryStream(Stream):
         self._model = estimator._core_model()
         self._fix_std = estimator.fix_std
         self._baro = bool(estimator.baro)
+        self._learned = None if estimator.learned is None else LearnedStream(estimator.learned)
+        self._gate = estimator.learned_gate
         self._core: _core.OdometryStep | None = None
         self.reset()
 
@@ -177,6 +186,8 @@ class OdometryStream(Stream):
         self._running = False
         self._baro_offset: float | None = None
         self._last: list[float] | None = None  # the last output (a snapshot, compared as a list)
+        if self._learned is not None:
+            self._learned.reset()
 
     @property
     def state(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -206,7 +217,7 @@ class OdometryStream(Stream):
 
     def push(self, t: float, quat: np.ndarray, rpm: np.ndarray, prev_pos: np.ndarray | None,
              trusted: bool, vel: np.ndarray | None = None, acc: np.ndarray | None = None,
-             baro: float | None = None) -> np.ndarray | None:
+             gyro: np.ndarray | None = None, baro: float | None = None) -> np.ndarray | None:
         if acc is None:
             raise ValueError("push: the odometry filter needs the accelerometer (acc, body FLU m/s^2) "
                              "at every sample")
@@ -215,6 +226,8 @@ class OdometryStream(Stream):
             raise ValueError(f"push: baro must be a finite altitude in metres, got {baro!r}")
         if not self._running:  # kept for the start: checked now (the core checks the rest)
             acc, quat, rpm = _vector("acc", acc, 3), _vector("quat", quat, 4), _vector("rpm", rpm, 4)
+        # the network sees every sample, the first of a chain included (its memory does offline)
+        z = None if self._learned is None else self._learned.push(acc, quat, rpm, gyro)
         prev, self._prev = self._prev, (float(t), acc, quat, rpm, b)
         if prev is None:
             return None
@@ -228,18 +241,20 @@ class OdometryStream(Stream):
         assert self._core is not None
         if b is not None:
             b = b - self._baro_offset if self._baro_offset is not None else None
-        out = self._core.step(float(t), acc, quat, rpm, b, fix, self._fix_std)
+        if z is None or self._learned is None:
+            out = self._core.step(float(t), acc, quat, rpm, b, fix, self._fix_std)
+        else:  # this sample's learned measurement, fused after its dynamics (as offline)
+            out = self._core.step(float(t), acc, quat, rpm, b, fix, self._fix_std, z, self._learned.cov,
+                                  self._gate)
         self._last = out.tolist()
         return out
 
 
 def _vector(name: str, v: Any, n: int) -> np.ndarray:
-    """``v`` as a finite float64 (n,) array (ValueError naming ``name`` otherwise)."""
-    a = np.asarray(v, dtype=np.float64)
-    if a.shape != (n,):
-        raise ValueError(f"push: {name} must have shape ({n},), got {a.shape}")
+    """A finite (n,) float64 copy of a pushed value, or a ValueError naming it."""
+    a = pushed_vector(name, v, n)
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"push: {name} must be finite, got {a}")
+        raise ValueError(f"push: not finite values in {name}: {a}")
     return a
 
 
@@ -608,18 +623,17 @@ class OdometryEstimator(BaseEstimator):
                 is checked, not used.
 
         Raises:
-            RuntimeError: not fitted. ValueError: a different omega_max, or the
-                estimator has the learned measurement (its input windows are
-                built from a whole log; fly the filter without it).
+            RuntimeError: not fitted. ValueError: a different omega_max.
+
+        With the learned measurement every push needs the gyro too (when the
+        network's inputs include it): the stream runs its own copy of the
+        network over each sample's inputs (:class:`snmnn.odometry.learned.LearnedStream`).
         """
         self._check_fitted()
         om = float(self._core_model()["omega_max"])
         if omega_max is not None and abs(float(omega_max) - om) > 1e-9 * om:
             raise ValueError(f"omega_max: the filter was fitted with rotor speeds normalised by {om:g} "
                              f"rev/min, got {omega_max!r}")
-        if self.learned is not None:
-            raise ValueError("stream: the learned body-velocity measurement needs windows of a whole "
-                             "log; fly OdometryEstimator(learned=False)")
         return OdometryStream(self)
 
     # -- export ------------------------------------------------------------------------
