@@ -11,10 +11,10 @@
 //! [`Odometry::run`](super::Odometry::run) fuses one after recording, and a
 //! body-velocity measurement of the new sample last, as `run` fuses one
 //! before recording (against the sample's attitude, as `run` interpolates
-//! it at a native sample's time). The
-//! update code is [`Odometry`](super::Odometry)'s own, so a stream of samples
-//! gives the offline filter's bits (tested below), and a step allocates
-//! nothing: the state is fixed-size.
+//! it at a native sample's time). The update code is
+//! [`Odometry`](super::Odometry)'s own, so a stream of samples gives the
+//! offline filter's bits (tested below), and a step allocates nothing: the
+//! state is fixed-size.
 
 use nalgebra::{Matrix3, Vector3};
 
