@@ -193,7 +193,7 @@ class Stream(abc.ABC):
     @abc.abstractmethod
     def push(self, t: float, quat: Array, rpm: Array, prev_pos: Array | None,
              trusted: bool, vel: Array | None = None, acc: Array | None = None,
-             gyro: Array | None = None) -> Array | None:
+             gyro: Array | None = None, baro: float | None = None) -> Array | None:
         """Advances by one sample.
 
         Args:
@@ -216,6 +216,9 @@ class Stream(abc.ABC):
             gyro: (3,) the gyro's body rates at this sample, body FLU rad/s;
                 needed by the odometry filter's learned measurement (whose
                 network sees the gyro), ignored by the others.
+            baro: the barometric altitude at this sample, metres (any
+                constant offset), or None; fused by estimators that fuse a
+                barometer (the odometry filter), ignored by the others.
 
         Returns:
             (3,) the estimated position at this sample, ENU metres; None for

@@ -87,16 +87,12 @@ impl Streams {
         let acc = rows::<3>("acc", acc, n)?;
         let mut quat = rows::<4>("quat", quat, n)?;
         for (i, q) in quat.iter_mut().enumerate() {
-            let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-            if (norm - 1.0).abs() > 1e-3 {
-                return Err(Error::invalid(
+            normalise_quat(q).map_err(|norm| {
+                Error::invalid(
                     "quat",
                     format!("sample {i} has norm {norm}, expected a unit quaternion"),
-                ));
-            }
-            for v in q.iter_mut() {
-                *v /= norm;
-            }
+                )
+            })?;
         }
         let rpm = rows::<4>("rpm", rpm, n)?;
         if let Some(i) = rpm.iter().position(|r| r.iter().any(|&v| v < 0.0)) {
@@ -156,6 +152,122 @@ impl Streams {
         let a = self.acc[i];
         Vector3::new(a[0], a[1], a[2])
     }
+}
+
+/// Divides a quaternion by its norm; `Err(norm)` when the norm is more than
+/// 1e-3 from 1 (not an attitude) or not finite.
+pub(super) fn normalise_quat(q: &mut [f64; 4]) -> std::result::Result<(), f64> {
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if !norm.is_finite() || (norm - 1.0).abs() > 1e-3 {
+        return Err(norm);
+    }
+    for v in q.iter_mut() {
+        *v /= norm;
+    }
+    Ok(())
+}
+
+/// Fuses one native sample's measurements at the filter's time: the rotor
+/// drag and the thrust from the sample's specific force `f`, attitude `rot`
+/// and rotor speeds, and its barometric altitude `baro` unless it repeats
+/// `last_baro` (a held value, as a loader repeating the last sample gives,
+/// is fused once), each as the model enables it.
+pub(super) fn fuse_measurements(
+    filter: &mut Filter,
+    f: &Vector3<f64>,
+    rot: &Matrix3<f64>,
+    rpm: &[f64; 4],
+    baro: Option<f64>,
+    last_baro: &mut Option<f64>,
+) -> Result<()> {
+    let m = filter.model();
+    let (use_drag, use_thrust, use_baro) = (m.use_drag, m.use_thrust, m.use_baro);
+    if use_drag || use_thrust {
+        let (sum_sq, rotor) = m.rotor_terms(rpm);
+        if use_drag {
+            filter.update_drag(f, rot, rotor)?;
+        }
+        if use_thrust {
+            filter.update_thrust(f[2], rot, sum_sq, rotor)?;
+        }
+    }
+    if use_baro {
+        if let Some(b) = baro {
+            if *last_baro != Some(b) {
+                filter.update_baro(b)?;
+                *last_baro = Some(b);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Propagates over `dt` > 0 with a held specific force `f` and attitude
+/// `rot`, then fuses the velocity prior over `dt` (when the model has one).
+pub(super) fn propagate_held(
+    filter: &mut Filter,
+    dt: f64,
+    f: &Vector3<f64>,
+    rot: &Matrix3<f64>,
+) -> Result<()> {
+    filter.propagate(dt, f, rot);
+    if filter.model().has_velocity_prior() {
+        filter.update_velocity_prior(dt)?;
+    }
+    Ok(())
+}
+
+/// Fuses a position fix `z` (ENU m, finite) with `std` m per axis.
+pub(super) fn fuse_fix(filter: &mut Filter, z: &[f64; 3], std: f64) -> Result<()> {
+    check_finite("fix", z)?;
+    filter.update_position(&Vector3::new(z[0], z[1], z[2]), std)?;
+    filter.check_finite()
+}
+
+/// The attitude a fraction `a` (0..1) of the way from unit quaternion `q0` to
+/// `q1` (the shorter way): the quaternions linearly interpolated and normalised.
+pub(super) fn attitude_between(q0: &[f64; 4], q1: &[f64; 4], a: f64) -> Matrix3<f64> {
+    let mut q1 = *q1;
+    if q0.iter().zip(&q1).map(|(x, y)| x * y).sum::<f64>() < 0.0 {
+        q1.iter_mut().for_each(|v| *v = -*v);
+    }
+    let mut q = [0.0; 4];
+    for k in 0..4 {
+        q[k] = (1.0 - a) * q0[k] + a * q1[k];
+    }
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    q.iter_mut().for_each(|v| *v /= norm);
+    rotation(&q)
+}
+
+/// Checks a body-velocity measurement's arguments (finite values, a gate > 0).
+pub(super) fn check_body(z: &[f64; 3], cov: &[f64; 9], gate: f64) -> Result<()> {
+    check_finite("body velocity", z)?;
+    check_finite("body velocity covariance", cov)?;
+    if gate.is_nan() || gate <= 0.0 {
+        return Err(Error::invalid("gate", format!("must be > 0, got {gate}")));
+    }
+    Ok(())
+}
+
+/// Fuses a checked body-frame velocity `z` (m/s) with covariance `cov`
+/// (row-major 3 x 3) against the attitude `rot`, unless the innovation gate
+/// rejects it (then `rejected` is counted); returns whether it was fused.
+pub(super) fn fuse_body(
+    filter: &mut Filter,
+    z: &[f64; 3],
+    cov: &[f64; 9],
+    rot: &Matrix3<f64>,
+    gate: f64,
+    rejected: &mut usize,
+) -> Result<bool> {
+    let c = Matrix3::from_row_slice(cov);
+    let fused = filter.update_body_velocity(&Vector3::new(z[0], z[1], z[2]), &c, rot, gate)?;
+    if !fused {
+        *rejected += 1;
+    }
+    filter.check_finite()?;
+    Ok(fused)
 }
 
 /// Rotation matrix (body -> world) of a unit quaternion (w, x, y, z).
@@ -237,29 +349,15 @@ impl Odometry {
 
     fn fuse_sample(&mut self, i: usize) -> Result<()> {
         let s = &self.streams;
-        let m = self.filter.model();
-        let (use_drag, use_thrust, use_baro) = (m.use_drag, m.use_thrust, m.use_baro);
-        if use_drag || use_thrust {
-            let rot = s.rotation(i);
-            let f = s.acc(i);
-            let (sum_sq, rotor) = self.filter.model().rotor_terms(&s.rpm[i]);
-            if use_drag {
-                self.filter.update_drag(&f, &rot, rotor)?;
-            }
-            if use_thrust {
-                self.filter.update_thrust(f[2], &rot, sum_sq, rotor)?;
-            }
-        }
-        if use_baro {
-            if let Some(b) = self.streams.baro.as_ref().and_then(|b| b.get(i).copied()) {
-                // a held value (a loader repeating the last sample) is fused once
-                if self.last_baro != Some(b) {
-                    self.filter.update_baro(b)?;
-                    self.last_baro = Some(b);
-                }
-            }
-        }
-        Ok(())
+        let baro = s.baro.as_ref().and_then(|b| b.get(i).copied());
+        fuse_measurements(
+            &mut self.filter,
+            &s.acc(i),
+            &s.rotation(i),
+            &s.rpm[i],
+            baro,
+            &mut self.last_baro,
+        )
     }
 
     /// Propagates (and fuses every native sample reached) up to time `t`.
@@ -300,10 +398,7 @@ impl Odometry {
             let i = self.cursor;
             let rot = self.streams.rotation(i);
             let f = self.streams.acc(i);
-            self.filter.propagate(dt, &f, &rot);
-            if self.filter.model().has_velocity_prior() {
-                self.filter.update_velocity_prior(dt)?;
-            }
+            propagate_held(&mut self.filter, dt, &f, &rot)?;
         }
         self.time = t;
         Ok(())
@@ -319,25 +414,12 @@ impl Odometry {
         };
         let t0 = s.t[i];
         let a = ((self.time - t0) / (t1 - t0)).clamp(0.0, 1.0);
-        let (q0, mut q1) = (s.quat[i], s.quat[i + 1]);
-        if q0.iter().zip(&q1).map(|(x, y)| x * y).sum::<f64>() < 0.0 {
-            q1.iter_mut().for_each(|v| *v = -*v);
-        }
-        let mut q = [0.0; 4];
-        for k in 0..4 {
-            q[k] = (1.0 - a) * q0[k] + a * q1[k];
-        }
-        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        q.iter_mut().for_each(|v| *v /= norm);
-        rotation(&q)
+        attitude_between(&s.quat[i], &s.quat[i + 1], a)
     }
 
     /// Fuses a position fix at the filter's time.
     pub fn fuse_position(&mut self, z: &[f64; 3], std: f64) -> Result<()> {
-        check_finite("fix", z)?;
-        self.filter
-            .update_position(&Vector3::new(z[0], z[1], z[2]), std)?;
-        self.filter.check_finite()
+        fuse_fix(&mut self.filter, z, std)
     }
 
     /// Fuses a body-frame velocity (m/s) with covariance `cov` (row-major 3 x 3)
@@ -346,21 +428,9 @@ impl Odometry {
     ///
     /// Returns whether it was fused.
     pub fn fuse_body_velocity(&mut self, z: &[f64; 3], cov: &[f64; 9], gate: f64) -> Result<bool> {
-        check_finite("body velocity", z)?;
-        check_finite("body velocity covariance", cov)?;
-        if gate.is_nan() || gate <= 0.0 {
-            return Err(Error::invalid("gate", format!("must be > 0, got {gate}")));
-        }
+        check_body(z, cov, gate)?;
         let rot = self.attitude();
-        let c = Matrix3::from_row_slice(cov);
-        let fused =
-            self.filter
-                .update_body_velocity(&Vector3::new(z[0], z[1], z[2]), &c, &rot, gate)?;
-        if !fused {
-            self.rejected += 1;
-        }
-        self.filter.check_finite()?;
-        Ok(fused)
+        fuse_body(&mut self.filter, z, cov, &rot, gate, &mut self.rejected)
     }
 
     /// Runs over output times: at each `times[j]` the filter advances, fuses

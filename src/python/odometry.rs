@@ -1,17 +1,23 @@
-//! Python bindings of the odometry filter (`snmnn._core.Odometry`).
+//! Python bindings of the odometry filter (`snmnn._core.Odometry` over a
+//! log's streams, `snmnn._core.OdometryStep` one sample at a time).
 
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::PyReadonlyArray3;
-use numpy::{IntoPyArray, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
+use super::arrays::vector;
 use super::errors::describe;
-use crate::odometry::{DragModel, Matrix, Model, Noise, Odometry, Streams, Vector, N};
+use crate::odometry::{
+    BodyVelocity, DragModel, Filter, Matrix, Model, Noise, Odometry, OdometryStep, Sample, Streams,
+    Vector, N,
+};
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyOdometry>()?;
+    m.add_class::<PyOdometryStep>()?;
     m.add("ODOMETRY_STATES", N)?;
     Ok(())
 }
@@ -254,6 +260,49 @@ fn state_from(x0: &Bound<'_, PyAny>, p0: &Bound<'_, PyAny>) -> PyResult<(Vector,
     Ok((Vector::from_column_slice(&x), Matrix::from_row_slice(&p)))
 }
 
+/// (x (16,), P (16, 16)) of a filter as new arrays.
+fn state_to<'py>(py: Python<'py>, f: &Filter) -> PyResult<Bound<'py, PyTuple>> {
+    let x = Array1::from_iter(f.x.iter().copied()).into_pyarray(py);
+    let p = Array2::from_shape_fn((N, N), |(i, j)| f.p[(i, j)]).into_pyarray(py);
+    PyTuple::new(py, [x.into_any(), p.into_any()])
+}
+
+/// One checked sample from the arguments of `OdometryStep`'s methods.
+fn sample_from(
+    t: f64,
+    acc: &Bound<'_, PyAny>,
+    quat: &Bound<'_, PyAny>,
+    rpm: &Bound<'_, PyAny>,
+    baro: Option<f64>,
+) -> PyResult<Sample> {
+    let acc = vector::<3>("acc", acc)?;
+    let quat = vector::<4>("quat", quat)?;
+    let rpm = vector::<4>("rpm", rpm)?;
+    Ok(Sample::new(t, acc, quat, rpm, baro)?)
+}
+
+/// A (3, 3) float64 array as row-major values.
+fn matrix3(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; 9]> {
+    let arr: PyReadonlyArray2<'_, f64> = obj.extract().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "{name}: expected a float64 numpy array of shape (3, 3), got {}",
+            describe(obj)
+        ))
+    })?;
+    let view = arr.as_array();
+    if view.dim() != (3, 3) {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected shape (3, 3), got {:?}",
+            view.dim()
+        )));
+    }
+    let mut out = [0.0; 9];
+    for (d, s) in out.iter_mut().zip(view.iter()) {
+        *d = *s;
+    }
+    Ok(out)
+}
+
 fn fixed<const K: usize>(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; K]> {
     let v = vec1(name, obj, Some(K))?;
     let mut out = [0.0; K];
@@ -343,10 +392,7 @@ impl PyOdometry {
 
     /// (x (16,), P (16, 16)) at the filter's time.
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        let f = self.inner.filter();
-        let x = Array1::from_iter(f.x.iter().copied()).into_pyarray(py);
-        let p = Array2::from_shape_fn((N, N), |(i, j)| f.p[(i, j)]).into_pyarray(py);
-        PyTuple::new(py, [x.into_any(), p.into_any()])
+        state_to(py, self.inner.filter())
     }
 
     /// Propagates (fusing every native sample reached) to time `t` (s).
@@ -476,5 +522,154 @@ impl PyOdometry {
         } else {
             Ok(pos.into_any())
         }
+    }
+}
+
+/// The odometry filter fed one native sample at a time (the live loop's).
+/// Use `snmnn.odometry.OdometryEstimator.stream()`, which wraps it.
+///
+/// Each `step` does for its sample what `Odometry` does when it reaches a
+/// native sample of a log: propagate with the previous sample's specific
+/// force and attitude to this sample's time, then fuse this sample's rotor
+/// drag, thrust and barometer (a fix for the previous sample first, when
+/// given): over the same samples it gives `Odometry.run`'s bits.
+#[pyclass(name = "OdometryStep", module = "snmnn._core")]
+pub struct PyOdometryStep {
+    inner: OdometryStep,
+}
+
+#[pymethods]
+impl PyOdometryStep {
+    /// Args:
+    ///     model: dict of the filter model (see `snmnn.odometry`).
+    ///     t: the first sample's time, s.
+    ///     acc: (3,) float64 its specific force, body FLU, m/s^2.
+    ///     quat: (4,) float64 its attitude (w, x, y, z), body -> world.
+    ///     rpm: (4,) float64 its rotor speeds, rev/min.
+    ///     baro: its barometric altitude, m (start offset removed), or None.
+    ///     x0: (16,) float64 initial state. P0: (16, 16) float64 its covariance.
+    #[new]
+    #[pyo3(signature = (model, t, acc, quat, rpm, baro, x0, p0))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        model: &Bound<'_, PyDict>,
+        t: f64,
+        acc: &Bound<'_, PyAny>,
+        quat: &Bound<'_, PyAny>,
+        rpm: &Bound<'_, PyAny>,
+        baro: Option<f64>,
+        x0: &Bound<'_, PyAny>,
+        p0: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        let model = model_from(model)?;
+        let first = sample_from(t, acc, quat, rpm, baro)?;
+        let (x0, p0) = state_from(x0, p0)?;
+        let inner = py.detach(|| OdometryStep::new(model, x0, p0, &first))?;
+        Ok(PyOdometryStep { inner })
+    }
+
+    /// Starts again at a first sample (the constructor's arguments) with
+    /// state `x0` (16,) and covariance `P0` (16, 16).
+    #[pyo3(signature = (x0, p0, t, acc, quat, rpm, baro=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        x0: &Bound<'_, PyAny>,
+        p0: &Bound<'_, PyAny>,
+        t: f64,
+        acc: &Bound<'_, PyAny>,
+        quat: &Bound<'_, PyAny>,
+        rpm: &Bound<'_, PyAny>,
+        baro: Option<f64>,
+    ) -> PyResult<()> {
+        let first = sample_from(t, acc, quat, rpm, baro)?;
+        let (x0, p0) = state_from(x0, p0)?;
+        let inner = &mut self.inner;
+        py.detach(|| inner.reset(x0, p0, &first))?;
+        Ok(())
+    }
+
+    /// The model as a dict (the constructor's `model` with every key).
+    fn model<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        model_to(py, self.inner.filter().model())
+    }
+
+    /// The last sample's time, s.
+    #[getter]
+    fn time(&self) -> f64 {
+        self.inner.time()
+    }
+
+    /// (x (16,), P (16, 16)) at the last sample.
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        state_to(py, self.inner.filter())
+    }
+
+    /// Body-velocity measurements rejected by the gate since the last reset.
+    #[getter]
+    fn rejected(&self) -> usize {
+        self.inner.rejected()
+    }
+
+    /// One sample: fuses `fix` (3,) ENU m with `fix_std` m per axis at the
+    /// last sample's time when given, propagates to `t` (s, after the last
+    /// sample) with the last sample's specific force and attitude, fuses
+    /// this sample's measurements (arguments as the constructor's), then
+    /// this sample's body velocity `body` (3,) m/s with `body_cov` (3, 3)
+    /// (m/s)^2 when given, unless its normalised innovation exceeds
+    /// `body_gate`^2 (counted in `rejected`).
+    ///
+    /// Returns:
+    ///     (3,) float64 the position at `t`, ENU m.
+    ///
+    /// Raises:
+    ///     ValueError: a wrong shape, a non-finite value, a quaternion far
+    ///         from unit norm, a negative rotor speed, `t` not after the last
+    ///         sample, `fix_std` or `body_gate` not positive, `body` without
+    ///         `body_cov` (the state is left as it was). TypeError: an
+    ///         argument that is not an array of numbers.
+    #[pyo3(signature = (t, acc, quat, rpm, baro=None, fix=None, fix_std=0.01, body=None, body_cov=None, body_gate=f64::INFINITY))]
+    #[allow(clippy::too_many_arguments)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: f64,
+        acc: &Bound<'py, PyAny>,
+        quat: &Bound<'py, PyAny>,
+        rpm: &Bound<'py, PyAny>,
+        baro: Option<f64>,
+        fix: Option<&Bound<'py, PyAny>>,
+        fix_std: f64,
+        body: Option<&Bound<'py, PyAny>>,
+        body_cov: Option<&Bound<'py, PyAny>>,
+        body_gate: f64,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let s = sample_from(t, acc, quat, rpm, baro)?;
+        let fix = fix.map(|f| vector::<3>("fix", f)).transpose()?;
+        let body = match (body, body_cov) {
+            (None, None) => None,
+            (Some(z), Some(c)) => Some(BodyVelocity {
+                z: vector::<3>("body", z)?,
+                cov: matrix3("body_cov", c)?,
+                gate: body_gate,
+            }),
+            _ => {
+                return Err(PyValueError::new_err(
+                    "body and body_cov: give both or neither",
+                ))
+            }
+        };
+        let inner = &mut self.inner;
+        let pos = py.detach(|| {
+            inner
+                .step(&s, fix.as_ref().map(|z| (z, fix_std)), body.as_ref())
+                .map(|()| {
+                    let x = &inner.filter().x;
+                    [x[0], x[1], x[2]]
+                })
+        })?;
+        Ok(PyArray1::from_slice(py, &pos))
     }
 }

@@ -47,8 +47,15 @@ Robustness (every drop is counted in :attr:`LiveEstimator.counters`):
 * a vehicle reboot (attitude clock steps back by more than 1 s): full reset;
 * dead reckoning longer than ``max_outage_s``: no more fixes, logged once.
 
-Memory is bounded: a fixed-size position buffer, a few scalars per stream,
-integer counters.
+Accelerometer and barometer. Estimators that propagate the IMU (the
+odometry filter) get, at each sample, the accelerometer of HIGHRES_IMU (else
+SCALED_IMU) and the barometric altitude of HIGHRES_IMU.pressure_alt (else
+SCALED_PRESSURE.press_abs through the standard atmosphere, as
+:func:`snmnn.read_tlog` reads a log), each interpolated at the sample's time
+(the last value held up to ``pos_hold_s``; no altitude when there is none).
+
+Memory is bounded: fixed-size position, IMU and barometer buffers, a few
+scalars per stream, integer counters.
 
 Fix. The ENU estimate becomes a WGS-84 geodetic fix about the origin with
 :func:`snmnn.geodesy.enu_to_geodetic` (exact ellipsoidal ENU, SPEC §5). The
@@ -73,6 +80,7 @@ from snmnn._core import TrainingError
 from snmnn.contract import BaseEstimator
 from snmnn.frames import frd_to_flu, ned_to_enu, quat_ned_frd_to_enu_flu, slerp
 from snmnn.live.accuracy import AccuracyModel
+from snmnn.logs._streams import pressure_to_altitude
 
 __all__ = ["Fix", "LiveConfig", "LiveEstimator"]
 
@@ -237,6 +245,8 @@ class LiveEstimator:
         # (t, accelerometer FLU, gyro FLU or None)
         self._imu: deque[tuple[float, np.ndarray, np.ndarray | None]] = deque(maxlen=64)
         self._imu_highres = False
+        self._baro: deque[tuple[float, float]] = deque(maxlen=64)
+        self._baro_highres = False
         self._outages: deque[list[float]] = deque(maxlen=8)  # [start, end] vehicle s, end inf = open
         self._commanded = False
         self._gps_seen = False
@@ -346,6 +356,12 @@ class LiveEstimator:
                 if getattr(msg, "id", 0) == 0 and (updated & 7) == 7:
                     gyro = (msg.xgyro, msg.ygyro, msg.zgyro) if (updated & 56) == 56 else None
                     self.on_imu(msg.time_usec / 1e6, (msg.xacc, msg.yacc, msg.zacc), gyro)
+                if getattr(msg, "id", 0) == 0 and updated & 0x800:  # bit 11 pressure_alt
+                    self.on_baro(msg.time_usec / 1e6, msg.pressure_alt)
+            elif kind == "SCALED_PRESSURE" and not self._baro_highres:
+                p_pa = float(msg.press_abs) * 100.0
+                alt = float(pressure_to_altitude(np.array(p_pa))) if p_pa > 0 else math.nan
+                self.on_baro(msg.time_boot_ms / 1e3, alt, highres=False)
             elif kind == "SCALED_IMU" and not self._imu_highres:
                 g = 9.80665e-3  # milli-g
                 self.on_imu(msg.time_boot_ms / 1e3, (msg.xacc * g, msg.yacc * g, msg.zacc * g),
@@ -387,6 +403,32 @@ class LiveEstimator:
             self._count("dropped IMU (late or duplicate)")
             return
         self._imu.append((t, frd_to_flu(a), None if w is None else frd_to_flu(w)))
+
+    def on_baro(self, t: float, alt: float, *, highres: bool = True) -> None:
+        """Barometric altitude (m, any constant offset) at vehicle time ``t``
+        (HIGHRES_IMU.pressure_alt, else SCALED_PRESSURE); the estimators that fuse
+        a barometer get it interpolated onto their clock."""
+        if not (math.isfinite(t) and math.isfinite(alt)):
+            self._count("dropped barometer (NaN)")
+            return
+        if highres and not self._baro_highres:
+            self._baro_highres = True
+            self._baro.clear()  # SCALED_PRESSURE's ISA altitude may sit at another offset
+        if self._baro and t <= self._baro[-1][0] + _EPS_T:
+            self._count("dropped barometer (late or duplicate)")
+            return
+        self._baro.append((t, float(alt)))
+
+    def _baro_at(self, t: float) -> float | None:
+        """The barometric altitude at vehicle time t, as :meth:`_imu_at` (None if unknown)."""
+        for i in range(len(self._baro) - 1, -1, -1):
+            ti, hi = self._baro[i]
+            if ti <= t + _EPS_T:
+                if i + 1 < len(self._baro):
+                    tj, hj = self._baro[i + 1]
+                    return hi + (t - ti) / (tj - ti) * (hj - hi)
+                return hi if t - ti <= self.cfg.pos_hold_s else None
+        return None
 
     def _imu_at(self, t: float) -> tuple[np.ndarray | None, np.ndarray | None]:
         """(accelerometer, gyro), body FLU, at vehicle time t: interpolated between the IMU
@@ -507,6 +549,7 @@ class LiveEstimator:
             self._count("reboots")
             self._pos.clear()
             self._imu.clear()
+            self._baro.clear()
             self._outages.clear()
             self._gps_seen, self._gps_good_since, self._gps_recv = False, None, None
             self._gps_t, self._gps_last_good_t = -math.inf, -math.inf
@@ -546,7 +589,7 @@ class LiveEstimator:
                 self._t0 = None
                 return []
             self._once.end("noimu", "IMU received")
-            self._stream.push(t, q_enu, rpm, None, False, acc=acc0, gyro=gyro0)
+            self._stream.push(t, q_enu, rpm, None, False, acc=acc0, gyro=gyro0, baro=self._baro_at(t))
             return []
         self._once.active.discard("gap")
         assert self._att is not None  # set with the sample clock above
@@ -619,7 +662,8 @@ class LiveEstimator:
             self._restart()
             return None
         try:
-            pushed = self._stream.push(tk, q, rpm, prev, truth is not None, vel, acc=acc, gyro=gyro)
+            pushed = self._stream.push(tk, q, rpm, prev, truth is not None, vel, acc=acc, gyro=gyro,
+                                       baro=self._baro_at(tk))
         except (ValueError, TrainingError) as exc:
             self._count("estimator failures")
             self._once.start("fail", f"the estimator failed ({exc}): restarting")
