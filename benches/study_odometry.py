@@ -6,9 +6,10 @@
 * Blackbird clover 5 m/s (shared/data/blackbird): trained on ``train``, GPS
   (mocap) lost at t = 3 s of ``val`` until its end: RMSE, horizontal RMSE,
   end error and both as % of the distance flown, beside hold, physics dead
-  reckoning and the recommended estimator; the ablation (IMU only, + drag,
-  + thrust and scales, + fitted Gauss-Markov wind, + velocity prior (the
-  default), + SN-MNN), the gamma sweep of the learned
+  reckoning and physics with offset adaptation (recommended before the
+  filter); the ablation (IMU only, + drag, + thrust and scales, + fitted
+  Gauss-Markov wind, + velocity prior (the default), + SN-MNN, + SN-MNN
+  trained multi-step), the gamma sweep of the learned
   measurement, rotor speeds out of the training range, and the fix coming
   back after a 17 s outage;
 * Crazyflie (shared/data/crazyflie/brushed): 3:2 splits by flight as in
@@ -41,7 +42,7 @@ from snmnn.baselines import Physics, causal_velocity
 from snmnn.demo import DemoConfig, demo_flights
 from snmnn.estimator import prepare_log
 from snmnn.logs import FlightLog, split_flights
-from snmnn.models import RECOMMENDED_EPOCHS, recommended
+from snmnn.models import RECOMMENDED_EPOCHS, adaptive_physics
 from snmnn.odometry import OdometryEstimator
 from snmnn.odometry.learned import learned_inputs
 
@@ -51,6 +52,8 @@ if not os.path.isdir(DATA):
     DATA = "/work/shared/data"
 BLACKBIRD = os.path.join(DATA, "blackbird", "clover-yawforward-5ms")
 GAMMAS: tuple[float | None, ...] = (0.25, 1.0, 4.0, 16.0, None)
+#: Eq. (1) physics with offset adaptation (snmnn.models.adaptive_physics), recommended before the filter.
+PHYSICS_ROW = "physics + adaptation (recommended before)"
 
 
 # -- estimators -------------------------------------------------------------------
@@ -70,6 +73,8 @@ def ablation() -> list[tuple[str, Callable[[int], Any], bool]]:
                                                                           thrust_scale=False, seed=s), False),
         ("odometry: rotor drag model", lambda s: OdometryEstimator(drag_model="rotor", seed=s), False),
         ("odometry: + SN-MNN (gamma auto, the default)", lambda s: OdometryEstimator(learned=True, seed=s), True),
+        ("odometry: + SN-MNN gamma=4, multi-step training (TBPTT, window 50, stride 2)",
+         lambda s: OdometryEstimator(learned=True, gamma=4.0, learned_loss="multi-step", seed=s), True),
     ]
 
 
@@ -136,9 +141,9 @@ def blackbird(epochs: int, seeds: int) -> str:
     phys = Physics.fit([prepare_log(train, rate)])
     lines.append(_row("physics dead reckoning (Eq. 1)",
                       _outage_metrics(phys.rollout(res, j0, n - 1, causal_velocity(res)), y[j0 + 1:])))
-    rec = recommended()
+    rec = adaptive_physics()
     rec.fit([train], epochs=0, progress=False)
-    lines.append(_row("recommended (physics + adaptation)", _outage_metrics(rec.stepper(val).free(j0), y[j0 + 1:])))
+    lines.append(_row(PHYSICS_ROW, _outage_metrics(rec.stepper(val).free(j0), y[j0 + 1:])))
     results: dict[str, list[dict[str, float]]] = {}
     for name, make, learned in ablation() + gamma_sweep():
         runs = []
@@ -169,7 +174,7 @@ def _blackbird_windows(train: FlightLog, val: FlightLog, epochs: int) -> str:
     """2 s and 10 s outage windows tiled over ``val`` (the fast-flight windows of the targets)."""
     from snmnn.evaluate import compare
 
-    ests: dict[str, Any] = {"recommended (physics + adaptation)": recommended(),
+    ests: dict[str, Any] = {PHYSICS_ROW: adaptive_physics(),
                             "odometry (default)": OdometryEstimator(),
                             "odometry + SN-MNN (gamma auto)": OdometryEstimator(learned=True),
                             "odometry + SN-MNN (gamma=1)": OdometryEstimator(learned=True, gamma=1.0),
@@ -298,7 +303,7 @@ def _window_table(comps: Sequence[Any], windows: Sequence[float], title: str) ->
 
 
 def _configs(epochs: int, sweep: bool) -> list[study.Config]:
-    cfgs = [study.Config("recommended (physics + adaptation)", recommended, RECOMMENDED_EPOCHS)]
+    cfgs = [study.Config(PHYSICS_ROW, adaptive_physics, RECOMMENDED_EPOCHS)]
     for name, make, learned in ablation() + (gamma_sweep() if sweep else []):
         cfgs.append(study.Config(name, make, epochs if learned else 0))
     return cfgs

@@ -631,3 +631,28 @@ def test_c_export_with_the_learned_measurement_equals_the_rust_filter(learned_es
     plain = _core.Odometry(learned_est._core_model(), s["t"], s["acc"], s["quat"], s["rpm"], None, st._x0, st._p0)
     _, xp, _ = plain.run(st.t[1:], fixes=s["pos"][1:n_fix + 1], fix_std=learned_est.fix_std, record_state=True)
     assert np.abs(xp[-1, :3] - xs[-1, :3]).max() > 1e-3
+
+
+def test_learned_multi_step_training(sim_logs, tmp_path: Path) -> None:
+    # truncated BPTT over windows: another network than one-step training, the same contract
+    kw = {"learned": True, "gamma": 1.0, "hidden": [8], "seed": 0}
+    multi = OdometryEstimator(learned_loss="multi-step", learned_window=20, learned_stride=5, **kw)
+    one = OdometryEstimator(**kw)
+    loss = multi.fit(sim_logs[1:], epochs=2, progress=False)
+    one.fit(sim_logs[1:], epochs=2, progress=False)
+    assert loss.shape == (2,) and np.all(np.isfinite(loss))
+    assert multi.config["learned_loss"] == "multi-step" and multi.config["learned_window"] == 20
+    assert multi.lipschitz_bound() <= 1.0 * (1 + 1e-3)  # one power iteration per update, as one-step
+    a, b = multi.predict(sim_logs[0], "free", 8.0).pos, one.predict(sim_logs[0], "free", 8.0).pos
+    assert np.all(np.isfinite(a)) and not np.array_equal(a, b)
+    path = tmp_path / "multi.npz"
+    multi.save(path)
+    back = load_model(path)
+    assert back.config == multi.config
+    np.testing.assert_array_equal(back.predict(sim_logs[0], "free", 8.0).pos, a)
+    with pytest.raises(ValueError, match="learned_loss"):
+        OdometryEstimator(learned=True, learned_loss="two-step")
+    with pytest.raises(ValueError, match="learned_window"):
+        OdometryEstimator(learned=True, learned_window=0)
+    with pytest.raises(ValueError, match="learned_stride"):
+        OdometryEstimator(learned=True, learned_stride=1.5)  # type: ignore[arg-type]

@@ -273,6 +273,10 @@ class OdometryEstimator(BaseEstimator):
             training data held back to calibrate its covariance.
         learned_output_memory: the network's output memory feedback
             (:class:`snmnn.odometry.learned.LearnedVelocity`).
+        learned_loss, learned_window, learned_stride: its training loss,
+            ``"one-step"`` or ``"multi-step"`` (truncated backpropagation
+            through time over windows of ``learned_window`` samples starting
+            every ``learned_stride``; None: non-overlapping) (``LearnedVelocity``).
         learned_gate: innovation gate of the learned measurement, standard
             deviations of its normalised innovation (``inf``: no gate); a
             measurement outside it (inputs unlike the training flights) is
@@ -295,7 +299,8 @@ class OdometryEstimator(BaseEstimator):
                  learned: bool = False, gamma: float | str | None = "auto", hidden: Sequence[int] = (32,),
                  learned_inputs: Sequence[str] = tuple(INPUT_GROUPS), lr: float = 1e-3,
                  lr_memory: float = 1e-4, holdout: float = 0.25, learned_gate: float = 5.0,
-                 learned_output_memory: bool = False, seed: int = 0) -> None:
+                 learned_output_memory: bool = False, learned_loss: str = "one-step",
+                 learned_window: int = 50, learned_stride: int | None = 2, seed: int = 0) -> None:
         if drag_model not in ("linear", "rotor"):
             raise ValueError(f"drag_model: expected 'linear' or 'rotor', got {drag_model!r}")
         self.drag_model = drag_model
@@ -332,7 +337,9 @@ class OdometryEstimator(BaseEstimator):
                                               "groups": list(learned_inputs), "lr": float(lr),
                                               "lr_memory": float(lr_memory), "holdout": float(holdout),
                                               "smooth_s": self.smooth_s, "seed": self.seed,
-                                              "output_memory": bool(learned_output_memory)}
+                                              "output_memory": bool(learned_output_memory),
+                                              "loss": learned_loss, "window": learned_window,
+                                              "stride": learned_stride}
         LearnedVelocity(**self._learned_opts)  # checks the network's options now, not at fit
         self.learned: LearnedVelocity | None = None
         self.dynamics: DynamicsFit | None = None
@@ -380,7 +387,8 @@ class OdometryEstimator(BaseEstimator):
         lo = self._learned_opts
         out.update(learned=self.use_learned, gamma=self.gamma_option, hidden=list(lo["hidden"]),
                    learned_inputs=list(lo["groups"]), lr=lo["lr"], lr_memory=lo["lr_memory"],
-                   holdout=lo["holdout"], learned_output_memory=lo["output_memory"])
+                   holdout=lo["holdout"], learned_output_memory=lo["output_memory"],
+                   learned_loss=lo["loss"], learned_window=lo["window"], learned_stride=lo["stride"])
         return out
 
     @property

@@ -129,17 +129,31 @@ class LearnedVelocity:
             (off by default: c is not normalised, and the loop it closes
             gives a persistent input change, such as a rotor-speed scale
             error, a gain the spectral normalisation does not bound).
+        loss: ``"one-step"`` (one update per sample) or ``"multi-step"``
+            (truncated backpropagation through time over windows of
+            ``window`` samples starting every ``stride``; the network has no
+            output feedback, so every step of a window sees its true inputs
+            and the gradient reaches back through the memory neurons).
+        window, stride: of the multi-step loss (stride None: ``window``).
     """
 
     def __init__(self, gamma: float | None = 1.0, hidden: Sequence[int] = (32,), seed: int = 0,
                  groups: Sequence[str] = tuple(INPUT_GROUPS), lr: float = 1e-3, lr_memory: float = 1e-4,
-                 smooth_s: float = 0.1, holdout: float = 0.25, output_memory: bool = False) -> None:
+                 smooth_s: float = 0.1, holdout: float = 0.25, output_memory: bool = False,
+                 loss: str = "one-step", window: int = 50, stride: int | None = None) -> None:
         self.groups = tuple(groups)
         for g in self.groups:
             if g not in INPUT_GROUPS:
                 raise ValueError(f"learned_inputs: unknown group {g!r}; known: {sorted(INPUT_GROUPS)}")
         if not 0 < holdout < 1:
             raise ValueError(f"holdout: must be in (0, 1), got {holdout!r}")
+        if loss not in ("one-step", "multi-step"):
+            raise ValueError(f"learned_loss: expected 'one-step' or 'multi-step', got {loss!r}")
+        for name, v in (("learned_window", window), ("learned_stride", stride)):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1):
+                raise ValueError(f"{name}: expected a positive int, got {v!r}")
+        self.loss, self.window = str(loss), int(window)
+        self.stride = None if stride is None else int(stride)
         self.hidden = [int(h) for h in hidden]
         self.gamma = None if gamma is None else float(gamma)
         self.seed, self.lr, self.lr_memory = int(seed), float(lr), float(lr_memory)
@@ -167,9 +181,11 @@ class LearnedVelocity:
                callback: Callable[[int, float], bool | None] | None) -> tuple[SNMNN, Scaler, Scaler, np.ndarray]:
         xsc, ysc = Scaler.fit(np.vstack(xs)), Scaler.fit(np.vstack(ys))
         net = self._new_net()
+        multi: dict[str, Any] = ({"loss": "multi-step", "window": self.window, "stride": self.stride}
+                                 if self.loss == "multi-step" else {})
         loss = net.fit(xsc.transform(np.vstack(xs)), ysc.transform(np.vstack(ys)), epochs=epochs, lr=self.lr,
                        lr_memory=self.lr_memory, segments=[len(x) for x in xs], callback=callback,
-                       progress=progress)
+                       progress=progress, **multi)
         return net, xsc, ysc, loss
 
     def fit(self, logs: Sequence[FlightLog], rate_hz: float, omega_max: float, epochs: int, progress: bool = False,
@@ -222,7 +238,8 @@ class LearnedVelocity:
     def config(self) -> dict[str, Any]:
         return {"gamma": self.gamma, "hidden": self.hidden, "seed": self.seed, "groups": list(self.groups),
                 "lr": self.lr, "lr_memory": self.lr_memory, "smooth_s": self.smooth_s,
-                "holdout": self.holdout, "output_memory": self.output_memory}
+                "holdout": self.holdout, "output_memory": self.output_memory, "loss": self.loss,
+                "window": self.window, "stride": self.stride}
 
     def state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta = {"config": self.config(), "omega_max": self.omega_max,
