@@ -9,57 +9,64 @@
 use nalgebra::DVector;
 
 use super::activation::tanh_inplace;
-use super::kernels::{affine, with_isa, Isa};
+use super::kernels::{affine, affine_steps, with_isa, Isa, STEPS};
 use super::train::{check_rows, validate_segments};
 use super::{Layer, Mnn, State};
 use crate::error::{check_finite, Error, Result};
 use crate::linalg::copy;
 
-/// One forward step of the network made of `layers`, memory coefficients `a`
-/// and output feedback `c` on the memory `st` with input `x` (N_0 values):
-/// leaves y_k in `st.y` and everything the backward pass needs in `st`.
+/// The memory of one level: `dmem` = `prev` - `r`, then `r` = a `prev` +
+/// (1 - a) `r`. Vectors that do not line up are skipped.
+#[inline(always)]
+fn update_memory(
+    a: Option<&DVector<f64>>,
+    r: Option<&mut DVector<f64>>,
+    prev: Option<&DVector<f64>>,
+    dmem: Option<&mut DVector<f64>>,
+) {
+    let (Some(a), Some(r), Some(prev), Some(dmem)) = (a, r, prev, dmem) else {
+        return;
+    };
+    let n = r.len();
+    let (Some(r), Some(p), Some(d), Some(a)) = (
+        r.as_mut_slice().get_mut(..n),
+        prev.as_slice().get(..n),
+        dmem.as_mut_slice().get_mut(..n),
+        a.as_slice().get(..n),
+    ) else {
+        return;
+    };
+    for i in 0..n {
+        let r_old = r[i];
+        d[i] = p[i] - r_old;
+        r[i] = a[i] * p[i] + (1.0 - a[i]) * r_old;
+    }
+}
+
+/// The part of a forward step below the output layer, for the network made
+/// of `layers` with memory coefficients `a`, on the memory `st` with input
+/// `x` (N_0 values): the memories of levels 0..L-1, the input level, the
+/// hidden layers 1..L-1, and levels 0..L-1 kept as the next step's previous
+/// activations. Nothing of it reads level L, so the output layers of several
+/// steps can follow together ([`Mnn::predict_in`]).
 ///
 /// `st` must have the network's shape ([`Mnn::fits`]); entries that do not
 /// line up are skipped rather than indexed.
 #[inline(always)]
-fn forward_parts(
-    isa: Isa,
-    layers: &[Layer],
-    a: &[DVector<f64>],
-    c: &DVector<f64>,
-    output_memory: bool,
-    st: &mut State,
-    x: &[f64],
-) {
+fn forward_below(isa: Isa, layers: &[Layer], a: &[DVector<f64>], st: &mut State, x: &[f64]) {
     let big_l = layers.len();
-    for l in 0..=big_l {
-        let (Some(a), Some(r), Some(prev), Some(dmem)) = (
+    for l in 0..big_l {
+        update_memory(
             a.get(l),
             st.r.get_mut(l),
             st.prev.get(l),
             st.dmem.get_mut(l),
-        ) else {
-            continue;
-        };
-        let n = r.len();
-        let (Some(r), Some(p), Some(d), Some(a)) = (
-            r.as_mut_slice().get_mut(..n),
-            prev.as_slice().get(..n),
-            dmem.as_mut_slice().get_mut(..n),
-            a.as_slice().get(..n),
-        ) else {
-            continue;
-        };
-        for i in 0..n {
-            let r_old = r[i];
-            d[i] = p[i] - r_old;
-            r[i] = a[i] * p[i] + (1.0 - a[i]) * r_old;
-        }
+        );
     }
     if let Some(n0) = st.n.first_mut() {
         copy(n0.as_mut_slice(), x);
     }
-    for (l, layer) in layers.iter().enumerate() {
+    for (l, layer) in layers.iter().enumerate().take(big_l.saturating_sub(1)) {
         // weight layer l + 1 maps level l to level l + 1
         let (lo, hi) = st.n.split_at_mut(l + 1);
         let (Some(input), Some(out), Some(mem)) = (lo.last(), hi.first_mut(), st.r.get(l)) else {
@@ -74,10 +81,36 @@ fn forward_parts(
             input.as_slice(),
             Some((layer.q.as_slice(), mem.as_slice())),
         );
-        if l + 1 < big_l {
-            tanh_inplace(out);
-        }
+        tanh_inplace(out);
     }
+    for (prev, n) in st
+        .prev
+        .as_mut_slice()
+        .iter_mut()
+        .zip(st.n.iter())
+        .take(big_l)
+    {
+        copy(prev.as_mut_slice(), n.as_slice());
+    }
+}
+
+/// The output level of a forward step whose output layer has left n^L_k in
+/// `st`: the output memory r^L_k (from y_{k-1}, with coefficients `a_out`),
+/// y_k = n^L_k (+ `c` r^L_k with `output_memory`) in `st.y`, and y_k kept
+/// as the next step's previous output.
+#[inline(always)]
+fn forward_output(
+    a_out: Option<&DVector<f64>>,
+    c: &DVector<f64>,
+    output_memory: bool,
+    st: &mut State,
+) {
+    update_memory(
+        a_out,
+        st.r.last_mut(),
+        st.prev.last(),
+        st.dmem.last_mut(),
+    );
     if let Some(out) = st.n.last() {
         copy(st.y.as_mut_slice(), out.as_slice());
     }
@@ -93,18 +126,53 @@ fn forward_parts(
             }
         }
     }
-    for (prev, n) in st
-        .prev
-        .as_mut_slice()
-        .iter_mut()
-        .zip(st.n.iter())
-        .take(big_l)
-    {
-        copy(prev.as_mut_slice(), n.as_slice());
-    }
     if let Some(prev_out) = st.prev.last_mut() {
         copy(prev_out.as_mut_slice(), st.y.as_slice());
     }
+}
+
+/// One forward step of the network made of `layers`, memory coefficients `a`
+/// and output feedback `c` on the memory `st` with input `x` (N_0 values):
+/// leaves y_k in `st.y` and everything the backward pass needs in `st`.
+/// [`forward_below`], the output layer, [`forward_output`].
+#[inline(always)]
+fn forward_parts(
+    isa: Isa,
+    layers: &[Layer],
+    a: &[DVector<f64>],
+    c: &DVector<f64>,
+    output_memory: bool,
+    st: &mut State,
+    x: &[f64],
+) {
+    forward_below(isa, layers, a, st, x);
+    let big_l = layers.len();
+    if let Some(layer) = layers.last() {
+        let (lo, hi) = st.n.split_at_mut(big_l);
+        if let (Some(input), Some(out), Some(mem)) = (lo.last(), hi.first_mut(), st.r.get(big_l - 1))
+        {
+            affine(
+                isa,
+                out.as_mut_slice(),
+                Some(layer.b.as_slice()),
+                layer.w.as_slice(),
+                input.as_slice(),
+                Some((layer.q.as_slice(), mem.as_slice())),
+            );
+        }
+    }
+    forward_output(a.get(big_l), c, output_memory, st);
+}
+
+/// The inputs of the output layer for [`STEPS`] steps and its results
+/// (row-major, one step a row), for [`Mnn::predict_in`]'s blocks of steps.
+struct OutputBlock {
+    /// n^{L-1}_k of each step.
+    below: Vec<f64>,
+    /// r^{L-1}_k of each step.
+    memory: Vec<f64>,
+    /// n^L_k of each step.
+    out: Vec<f64>,
 }
 
 impl Mnn {
@@ -291,28 +359,90 @@ impl Mnn {
         validate_segments(segments, rows)?;
         self.check_memory(mem)?;
         let mut out = vec![0.0; rows * n_out];
+        let n_below = self.layers.last().map_or(0, |l| l.w.ncols());
+        let mut blk = OutputBlock {
+            below: vec![0.0; STEPS * n_below],
+            memory: vec![0.0; STEPS * n_below],
+            out: vec![0.0; STEPS * n_out],
+        };
         // the whole loop in one build, so the step inlines into it
-        with_isa!(self.isa, self.predict_loop(mem, x, segments, &mut out));
+        with_isa!(
+            self.isa,
+            self.predict_loop(mem, x, segments, &mut out, &mut blk)
+        );
         Ok(out)
     }
 
-    /// The loop of [`Mnn::predict_in`] (arguments checked there).
+    /// The loop of [`Mnn::predict_in`] (arguments checked there): each
+    /// segment in blocks of [`STEPS`] steps, the levels below the output
+    /// one step after another, then the output layers of the block together
+    /// ([`affine_steps`]), then the output level one step after another:
+    /// the same operations on every value as [`Mnn::step_in`] row by row.
     #[inline(always)]
-    fn predict_loop(&self, mem: &mut State, x: &[f64], segments: &[usize], out: &mut [f64]) {
+    fn predict_loop(
+        &self,
+        mem: &mut State,
+        x: &[f64],
+        segments: &[usize],
+        out: &mut [f64],
+        blk: &mut OutputBlock,
+    ) {
         let (n_in, n_out) = (self.cfg.n_inputs, self.cfg.n_outputs);
+        let big_l = self.layers.len();
+        let Some(layer) = self.layers.last() else {
+            return;
+        };
+        let n_below = layer.w.ncols();
         let mut k = 0;
         for &len in segments {
             mem.clear();
-            for _ in 0..len {
-                let (Some(xk), Some(yk)) = (
-                    x.get(k * n_in..(k + 1) * n_in),
-                    out.get_mut(k * n_out..(k + 1) * n_out),
+            let mut left = len;
+            while left > 0 {
+                let steps = left.min(STEPS);
+                for s in 0..steps {
+                    let (Some(xk), Some(below), Some(memory)) = (
+                        x.get((k + s) * n_in..(k + s + 1) * n_in),
+                        blk.below.get_mut(s * n_below..(s + 1) * n_below),
+                        blk.memory.get_mut(s * n_below..(s + 1) * n_below),
+                    ) else {
+                        return;
+                    };
+                    forward_below(self.isa, &self.layers, &self.a, mem, xk);
+                    if let (Some(n), Some(r)) = (mem.n.get(big_l - 1), mem.r.get(big_l - 1)) {
+                        copy(below, n.as_slice());
+                        copy(memory, r.as_slice());
+                    }
+                }
+                let (Some(o), Some(below), Some(memory)) = (
+                    blk.out.get_mut(..steps * n_out),
+                    blk.below.get(..steps * n_below),
+                    blk.memory.get(..steps * n_below),
                 ) else {
-                    break;
+                    return;
                 };
-                self.forward_on(mem, xk);
-                copy(yk, mem.y.as_slice());
-                k += 1;
+                affine_steps(
+                    self.isa,
+                    o,
+                    steps,
+                    Some(layer.b.as_slice()),
+                    layer.w.as_slice(),
+                    below,
+                    Some((layer.q.as_slice(), memory)),
+                );
+                for s in 0..steps {
+                    let (Some(nk), Some(yk), Some(n_l)) = (
+                        blk.out.get(s * n_out..(s + 1) * n_out),
+                        out.get_mut((k + s) * n_out..(k + s + 1) * n_out),
+                        mem.n.last_mut(),
+                    ) else {
+                        return;
+                    };
+                    copy(n_l.as_mut_slice(), nk);
+                    forward_output(self.a.get(big_l), &self.c, self.cfg.output_memory, mem);
+                    copy(yk, mem.y.as_slice());
+                }
+                k += steps;
+                left -= steps;
             }
         }
     }

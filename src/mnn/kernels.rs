@@ -148,7 +148,7 @@ pub(crate) fn affine(
         && q.is_none_or(|(q, r)| q.len() >= rows * r.len())
     {
         // SAFETY: AVX2 was detected (`Isa::Avx2`); lengths checked above.
-        return unsafe { affine_small_avx2(out, init, w, x, q) };
+        return unsafe { affine_small_avx2::<1>(out, init, w, x, q) };
     }
     let _ = isa;
     if rows <= 4 {
@@ -190,12 +190,62 @@ fn row_mask(rows: usize) -> std::arch::x86_64::__m256i {
     std::arch::x86_64::_mm256_setr_epi64x(lane(0), lane(1), lane(2), lane(3))
 }
 
-/// [`affine`] for 2 to 4 rows: the rows' sums in one vector, each lane
-/// summed in the order of [`linalg::gemv_add`]. The caller checks that
-/// `init` has `rows` values and W, Q `rows` per column of x, r.
+/// [`affine`] of `steps` inputs through the same W and Q: `out` (steps x
+/// rows), `x` (steps x x.len() / steps) and `r` (steps x r.len() / steps)
+/// row-major, every step's rows exactly as [`affine`] gives them.
+///
+/// With `isa` AVX2, two to four rows and [`STEPS`] steps, the steps' sums
+/// run side by side: each output's additions form one chain whose order the
+/// bits fix (2 N additions for an N-wide level below, each waiting on the
+/// last), and [`STEPS`] of them interleaved keep the adders busy where one
+/// leaves them waiting. Otherwise one step after another.
+#[inline(always)]
+pub(crate) fn affine_steps(
+    isa: Isa,
+    out: &mut [f64],
+    steps: usize,
+    init: Option<&[f64]>,
+    w: &[f64],
+    x: &[f64],
+    q: Option<(&[f64], &[f64])>,
+) {
+    if steps == 0 {
+        return;
+    }
+    let (rows, cols) = (out.len() / steps, x.len() / steps);
+    let r_cols = q.map_or(0, |(_, r)| r.len() / steps);
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx2
+        && steps == STEPS
+        && (2..=4).contains(&rows)
+        && out.len() == steps * rows
+        && x.len() == steps * cols
+        && w.len() >= rows * cols
+        && init.is_none_or(|b| b.len() >= rows)
+        && q.is_none_or(|(q, r)| r.len() == steps * r_cols && q.len() >= rows * r_cols)
+    {
+        // SAFETY: AVX2 was detected (`Isa::Avx2`); lengths checked above.
+        return unsafe { affine_small_avx2::<STEPS>(out, init, w, x, q) };
+    }
+    let outs = out.chunks_exact_mut(rows.max(1));
+    let xs = x.chunks_exact(cols.max(1));
+    for (s, (o, xk)) in outs.zip(xs).enumerate() {
+        let qk = q.and_then(|(q, r)| Some((q, r.get(s * r_cols..(s + 1) * r_cols)?)));
+        affine(isa, o, init, w, xk, qk);
+    }
+}
+
+/// Steps whose sums [`affine_steps`] interleaves.
+pub(crate) const STEPS: usize = 4;
+
+/// [`affine`] for 2 to 4 rows of `S` steps ([`affine_steps`]): each step's
+/// rows in one vector, each lane summed in the order of
+/// [`linalg::gemv_add`], the steps' vectors side by side. The caller checks
+/// that `out` holds S rows-value steps, `x` and `r` S equal steps, `init`
+/// `rows` values and W, Q `rows` per column of a step of x, r.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn affine_small_avx2(
+unsafe fn affine_small_avx2<const S: usize>(
     out: &mut [f64],
     init: Option<&[f64]>,
     w: &[f64],
@@ -203,34 +253,41 @@ unsafe fn affine_small_avx2(
     q: Option<(&[f64], &[f64])>,
 ) {
     use std::arch::x86_64::{
-        _mm256_add_pd, _mm256_maskload_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setzero_pd,
-        _mm256_storeu_pd,
+        __m256d, _mm256_add_pd, _mm256_maskload_pd, _mm256_mul_pd, _mm256_set1_pd,
+        _mm256_setzero_pd, _mm256_storeu_pd,
     };
-    let rows = out.len();
+    let rows = out.len() / S;
     let mask = row_mask(rows);
     // SAFETY (all loads and stores): masked to `rows` lanes, within `out`,
-    // `init` and the first rows * x.len() (rows * r.len()) values of W (Q),
-    // as the caller checked.
-    let mut acc = match init {
+    // `init` and the first rows * cols (rows * r_cols) values of W (Q);
+    // step s of x (r) is x[s cols..(s + 1) cols], as the caller checked.
+    let start = match init {
         Some(b) => unsafe { _mm256_maskload_pd(b.as_ptr(), mask) },
         None => _mm256_setzero_pd(),
     };
-    for (j, &xj) in x.iter().enumerate() {
-        let col = unsafe { _mm256_maskload_pd(w.as_ptr().add(j * rows), mask) };
-        acc = _mm256_add_pd(acc, _mm256_mul_pd(col, _mm256_set1_pd(xj)));
-    }
-    if let Some((q, r)) = q {
-        for (j, &rj) in r.iter().enumerate() {
-            let col = unsafe { _mm256_maskload_pd(q.as_ptr().add(j * rows), mask) };
-            acc = _mm256_add_pd(acc, _mm256_mul_pd(col, _mm256_set1_pd(rj)));
+    let mut acc: [__m256d; S] = [start; S];
+    let mut add = |m: &[f64], v: &[f64]| {
+        let cols = v.len() / S;
+        for j in 0..cols {
+            let col = unsafe { _mm256_maskload_pd(m.as_ptr().add(j * rows), mask) };
+            for (s, a) in acc.iter_mut().enumerate() {
+                let vj = unsafe { *v.get_unchecked(s * cols + j) };
+                *a = _mm256_add_pd(*a, _mm256_mul_pd(col, _mm256_set1_pd(vj)));
+            }
         }
+    };
+    add(w, x);
+    if let Some((q, r)) = q {
+        add(q, r);
     }
     // a plain store and a copy: a masked store would not forward to the
     // loads that read `out` next
-    let mut lanes = [0.0f64; 4];
-    // SAFETY: `lanes` holds four f64.
-    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), acc) };
-    linalg::copy(out, &lanes);
+    for (o, a) in out.chunks_exact_mut(rows).zip(&acc) {
+        let mut lanes = [0.0f64; 4];
+        // SAFETY: `lanes` holds four f64.
+        unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), *a) };
+        linalg::copy(o, &lanes);
+    }
 }
 
 /// y = W^T x, with W (rows x cols) column-major, y (cols), x (rows): the

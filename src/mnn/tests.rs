@@ -455,3 +455,48 @@ fn loaded_weights_must_keep_the_configured_norm() {
     p.w[0] *= 1e10;
     assert!(plain.set_params(p).is_ok());
 }
+
+#[test]
+fn predict_in_blocks_of_steps_is_stepping_row_by_row() {
+    // segment lengths below, at and past the block of output layers, with
+    // 1 to 3 tail steps; networks with 1, 2 and 3 weight layers, 1 to 5
+    // outputs (the AVX2 block takes 2 to 4), with and without output memory
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let segs = [1, 2, 3, 4, 5, 6, 7, 8, 9, 13, 30];
+    let rows: usize = segs.iter().sum();
+    for (hidden, n_out, om) in [
+        (vec![9], 3, true),
+        (vec![9], 3, false),
+        (vec![], 2, true),
+        (vec![6, 4], 4, true),
+        (vec![6], 1, true),
+        (vec![6], 5, false),
+    ] {
+        let mut c = cfg(hidden.clone(), Some(1.0), NormMode::Exact, om);
+        c.n_outputs = n_out;
+        let (x, y) = toy_data(rows, 5, n_out, 3);
+        let mut net = Mnn::new(c).unwrap();
+        net.fit_epoch(&x, &y, rows, &[rows], 1e-2, 1e-3, false, 0)
+            .unwrap();
+        for isa in Isa::available() {
+            net.isa = isa;
+            let mut mem = net.new_memory();
+            let got = net.predict_in(&mut mem, &x, rows, &segs).unwrap();
+            let mut want = Vec::with_capacity(rows * n_out);
+            let mut stepped = net.new_memory();
+            let mut k = 0;
+            for &len in &segs {
+                stepped.clear();
+                for _ in 0..len {
+                    let yk = net.step_in(&mut stepped, &x[k * 5..(k + 1) * 5]).unwrap();
+                    want.extend_from_slice(yk);
+                    k += 1;
+                }
+            }
+            let what = format!("{hidden:?} -> {n_out}, output memory {om}, {isa:?}");
+            assert_eq!(bits(&got), bits(&want), "{what}");
+            // the memory left at the end is the stepped one, every entry
+            assert_eq!(mem, stepped, "{what}");
+        }
+    }
+}
