@@ -10,4 +10,4 @@ mod dense;
 mod simd;
 
 pub use dense::{copy, dot, gemv_add, gemv_t, ger, normalize, scale};
-pub use simd::avx2_available;
+pub use simd::{avx2_available, avx512f_available};

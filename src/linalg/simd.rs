@@ -19,3 +19,15 @@ pub fn avx2_available() -> bool {
         false
     }
 }
+
+/// Whether this CPU can run code compiled with `target_feature = "avx512f"`.
+pub fn avx512f_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}

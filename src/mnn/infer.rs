@@ -81,7 +81,7 @@ fn forward_below(isa: Isa, layers: &[Layer], a: &[DVector<f64>], st: &mut State,
             input.as_slice(),
             Some((layer.q.as_slice(), mem.as_slice())),
         );
-        tanh_inplace(out);
+        tanh_inplace(isa, out);
     }
     for (prev, n) in st
         .prev
@@ -105,12 +105,7 @@ fn forward_output(
     output_memory: bool,
     st: &mut State,
 ) {
-    update_memory(
-        a_out,
-        st.r.last_mut(),
-        st.prev.last(),
-        st.dmem.last_mut(),
-    );
+    update_memory(a_out, st.r.last_mut(), st.prev.last(), st.dmem.last_mut());
     if let Some(out) = st.n.last() {
         copy(st.y.as_mut_slice(), out.as_slice());
     }
@@ -149,7 +144,8 @@ fn forward_parts(
     let big_l = layers.len();
     if let Some(layer) = layers.last() {
         let (lo, hi) = st.n.split_at_mut(big_l);
-        if let (Some(input), Some(out), Some(mem)) = (lo.last(), hi.first_mut(), st.r.get(big_l - 1))
+        if let (Some(input), Some(out), Some(mem)) =
+            (lo.last(), hi.first_mut(), st.r.get(big_l - 1))
         {
             affine(
                 isa,

@@ -15,32 +15,45 @@ use crate::linalg;
 /// The instruction set a network's loops run in, detected at run time. The
 /// results are bit-identical in all of them (tested): the loops fix their
 /// order of operations and never fuse a multiply and an add.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub(crate) enum Isa {
     /// Baseline x86-64 (SSE2) or another architecture.
     Portable,
-    /// AVX2 (256-bit vectors). AVX-512 gives the same bits too but was
-    /// measured slower for these loops (the 11-100-3 network's vectors are
-    /// short and 512-bit code runs on fewer ports).
+    /// AVX2 (256-bit vectors).
     Avx2,
+    /// AVX2 loops, and the hidden levels' tanh in AVX-512F (512-bit) vectors
+    /// ([`super::activation::tanh_inplace`]), whose long chain per value
+    /// gains from eight values a vector (benches/README.md). The
+    /// matrix-vector loops stay AVX2: the 11-100-3 network's vectors are
+    /// short, and they were measured slower in 512-bit code.
+    Avx512,
 }
 
 impl Isa {
     /// The widest instruction set this CPU runs.
     pub(crate) fn detect() -> Self {
         if linalg::avx2_available() {
+            if linalg::avx512f_available() {
+                return Isa::Avx512;
+            }
             return Isa::Avx2;
         }
         Isa::Portable
+    }
+
+    /// Whether the loops run in AVX2 ([`Isa::Avx2`] and wider).
+    #[inline(always)]
+    pub(crate) fn avx2(self) -> bool {
+        self >= Isa::Avx2
     }
 
     /// Every instruction set this CPU runs, narrowest first (for tests).
     #[cfg(test)]
     pub(crate) fn available() -> Vec<Self> {
         let best = Isa::detect();
-        [Isa::Portable, Isa::Avx2]
+        [Isa::Portable, Isa::Avx2, Isa::Avx512]
             .into_iter()
-            .filter(|&i| i as u8 <= best as u8)
+            .filter(|&i| i <= best)
             .collect()
     }
 }
@@ -58,9 +71,9 @@ macro_rules! with_isa {
                 f()
             }
             match $isa {
-                // SAFETY: `Isa::Avx2` is only chosen when the CPU was
-                // detected to run it (`Isa::detect`).
-                $crate::mnn::kernels::Isa::Avx2 => unsafe {
+                // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only chosen
+                // when the CPU was detected to run AVX2 (`Isa::detect`).
+                $crate::mnn::kernels::Isa::Avx2 | $crate::mnn::kernels::Isa::Avx512 => unsafe {
                     avx2(
                         #[inline(always)]
                         || $body,
@@ -141,13 +154,13 @@ pub(crate) fn affine(
 ) {
     let rows = out.len();
     #[cfg(target_arch = "x86_64")]
-    if isa == Isa::Avx2
+    if isa.avx2()
         && (2..=4).contains(&rows)
         && w.len() >= rows * x.len()
         && init.is_none_or(|b| b.len() >= rows)
         && q.is_none_or(|(q, r)| q.len() >= rows * r.len())
     {
-        // SAFETY: AVX2 was detected (`Isa::Avx2`); lengths checked above.
+        // SAFETY: AVX2 was detected (`isa.avx2()`); lengths checked above.
         return unsafe { affine_small_avx2::<1>(out, init, w, x, q) };
     }
     let _ = isa;
@@ -215,7 +228,7 @@ pub(crate) fn affine_steps(
     let (rows, cols) = (out.len() / steps, x.len() / steps);
     let r_cols = q.map_or(0, |(_, r)| r.len() / steps);
     #[cfg(target_arch = "x86_64")]
-    if isa == Isa::Avx2
+    if isa.avx2()
         && steps == STEPS
         && (2..=4).contains(&rows)
         && out.len() == steps * rows
@@ -224,7 +237,7 @@ pub(crate) fn affine_steps(
         && init.is_none_or(|b| b.len() >= rows)
         && q.is_none_or(|(q, r)| r.len() == steps * r_cols && q.len() >= rows * r_cols)
     {
-        // SAFETY: AVX2 was detected (`Isa::Avx2`); lengths checked above.
+        // SAFETY: AVX2 was detected (`isa.avx2()`); lengths checked above.
         return unsafe { affine_small_avx2::<STEPS>(out, init, w, x, q) };
     }
     let outs = out.chunks_exact_mut(rows.max(1));
@@ -297,8 +310,8 @@ unsafe fn affine_small_avx2<const S: usize>(
 #[inline(always)]
 pub(crate) fn gemv_t(isa: Isa, y: &mut [f64], w: &[f64], x: &[f64]) {
     #[cfg(target_arch = "x86_64")]
-    if isa == Isa::Avx2 && x.len() > 4 {
-        // SAFETY: `Isa::Avx2` is only chosen when the CPU runs AVX2.
+    if isa.avx2() && x.len() > 4 {
+        // SAFETY: `isa.avx2()` only when the CPU runs AVX2.
         return unsafe { gemv_t_avx2(y, w, x) };
     }
     let _ = isa;
