@@ -78,79 +78,142 @@ pub(crate) fn tanh_inplace(isa: Isa, x: &mut [f64]) {
     }
 }
 
-/// [`tanh`] of eight values: its operations, in its order, on each lane.
+/// Vectors of eight values whose polynomials [`tanh_inplace_avx512`]
+/// evaluates side by side: 2 x 7 of the 32 registers for p and r.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn tanh_avx512(x: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
-    use std::arch::x86_64::{
-        _mm512_abs_pd, _mm512_add_epi64, _mm512_add_pd, _mm512_and_si512, _mm512_andnot_si512,
-        _mm512_castpd_si512, _mm512_castsi512_pd, _mm512_cmp_pd_mask, _mm512_div_pd,
-        _mm512_mask_blend_pd, _mm512_min_pd, _mm512_mul_pd, _mm512_or_si512, _mm512_set1_epi64,
-        _mm512_set1_pd, _mm512_slli_epi64, _mm512_sub_epi64, _mm512_sub_pd, _CMP_UNORD_Q,
-    };
-    let c = _mm512_set1_pd;
-    // min(|x|, 20): the second operand (20) where |x| is NaN, as f64::min
-    let a = _mm512_min_pd(_mm512_abs_pd(x), c(20.0));
-    let z = _mm512_mul_pd(c(2.0), a);
-    let shifted = _mm512_add_pd(
-        _mm512_mul_pd(z, c(std::f64::consts::LOG2_E)),
-        c(ROUND_MAGIC),
-    );
-    let n = _mm512_sub_pd(shifted, c(ROUND_MAGIC));
-    let n_bits = _mm512_sub_epi64(
-        _mm512_castpd_si512(shifted),
-        _mm512_set1_epi64(ROUND_MAGIC.to_bits() as i64),
-    );
-    let two_n = _mm512_castsi512_pd(_mm512_slli_epi64::<52>(_mm512_add_epi64(
-        n_bits,
-        _mm512_set1_epi64(1023),
-    )));
-    let r = _mm512_sub_pd(
-        _mm512_sub_pd(z, _mm512_mul_pd(n, c(LN2_HI))),
-        _mm512_mul_pd(n, c(LN2_LO)),
-    );
-    let mut p = c(TAYLOR[12]);
-    for &k in TAYLOR[..12].iter().rev() {
-        p = _mm512_add_pd(_mm512_mul_pd(p, r), c(k));
-    }
-    let m = _mm512_add_pd(
-        _mm512_mul_pd(two_n, _mm512_mul_pd(p, r)),
-        _mm512_sub_pd(two_n, c(1.0)),
-    );
-    let q = _mm512_div_pd(m, _mm512_add_pd(m, c(2.0)));
-    // copysign(q, x): the magnitude bits of q, the sign bit of x
-    let sign = _mm512_set1_epi64(i64::MIN);
-    let t = _mm512_castsi512_pd(_mm512_or_si512(
-        _mm512_andnot_si512(sign, _mm512_castpd_si512(q)),
-        _mm512_and_si512(sign, _mm512_castpd_si512(x)),
-    ));
-    _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_UNORD_Q>(x, x), t, x)
-}
+const GROUP: usize = 7;
 
-/// [`tanh_inplace`] eight values at a time in AVX-512F, the last few
-/// through a full vector too (loaded masked, stored plainly to a buffer and
-/// copied: a masked store would not forward to the loads that read them
-/// next).
+/// [`tanh_inplace`] in AVX-512F: [`tanh`]'s operations, in its order, on
+/// every lane, [`GROUP`] vectors (56 values) at a time.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn tanh_inplace_avx512(x: &mut [f64]) {
-    use std::arch::x86_64::{_mm512_loadu_pd, _mm512_maskz_loadu_pd, _mm512_storeu_pd};
-    let mut chunks = x.chunks_exact_mut(8);
-    for v in &mut chunks {
-        // SAFETY: `v` holds eight f64.
-        unsafe { _mm512_storeu_pd(v.as_mut_ptr(), tanh_avx512(_mm512_loadu_pd(v.as_ptr()))) };
+    for chunk in x.chunks_mut(8 * GROUP) {
+        tanh_group_avx512(chunk);
     }
-    let tail = chunks.into_remainder();
-    if !tail.is_empty() {
-        let mask = (1u8 << tail.len()) - 1;
-        let mut lanes = [0.0f64; 8];
-        // SAFETY: the load reads the first tail.len() < 8 values of `tail`
-        // (masked); `lanes` holds eight f64.
-        unsafe {
-            let v = _mm512_maskz_loadu_pd(mask, tail.as_ptr());
-            _mm512_storeu_pd(lanes.as_mut_ptr(), tanh_avx512(v));
+}
+
+/// [`tanh`] of up to 8 [`GROUP`] values, stage by stage across the vectors.
+///
+/// Each value's 13 polynomial steps depend one on the next (a multiply,
+/// then an add); one vector at a time, the scheduler holds only two or three
+/// vectors' chains and the adders wait. Interleaving the vectors' steps
+/// keeps seven chains going. The polynomial is written in assembly because
+/// the compiler's scheduler otherwise puts the chains back one after the
+/// other; it is the same multiply and add (no fused multiply-add) as the
+/// rest. The last values go through whole vectors too (loaded masked,
+/// stored plainly to a buffer and copied: a masked store would not forward
+/// to the loads that read them next).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn tanh_group_avx512(x: &mut [f64]) {
+    use std::arch::x86_64::{
+        __m512d, _mm512_abs_pd, _mm512_add_epi64, _mm512_add_pd, _mm512_and_si512,
+        _mm512_andnot_si512, _mm512_castpd_si512, _mm512_castsi512_pd, _mm512_cmp_pd_mask,
+        _mm512_div_pd, _mm512_mask_blend_pd, _mm512_maskz_loadu_pd, _mm512_min_pd, _mm512_mul_pd,
+        _mm512_or_si512, _mm512_set1_epi64, _mm512_set1_pd, _mm512_setzero_pd, _mm512_slli_epi64,
+        _mm512_storeu_pd, _mm512_sub_epi64, _mm512_sub_pd, _CMP_UNORD_Q,
+    };
+    let c = _mm512_set1_pd;
+    let len = x.len();
+    let lanes = |g: usize| len.saturating_sub(8 * g).min(8);
+    let mut v: [__m512d; GROUP] = [_mm512_setzero_pd(); GROUP];
+    let mut r = v;
+    let mut two_n = v;
+    for g in 0..GROUP {
+        let n = lanes(g);
+        if n > 0 {
+            let mask = (((1u16 << n) - 1) & 0xff) as u8;
+            // SAFETY: the masked load reads the n values of x from 8 g on.
+            v[g] = unsafe { _mm512_maskz_loadu_pd(mask, x.as_ptr().add(8 * g)) };
         }
-        copy(tail, &lanes);
+        // min(|x|, 20): the second operand (20) where |x| is NaN, as f64::min
+        let z = _mm512_mul_pd(c(2.0), _mm512_min_pd(_mm512_abs_pd(v[g]), c(20.0)));
+        let shifted = _mm512_add_pd(
+            _mm512_mul_pd(z, c(std::f64::consts::LOG2_E)),
+            c(ROUND_MAGIC),
+        );
+        let k = _mm512_sub_pd(shifted, c(ROUND_MAGIC));
+        let k_bits = _mm512_sub_epi64(
+            _mm512_castpd_si512(shifted),
+            _mm512_set1_epi64(ROUND_MAGIC.to_bits() as i64),
+        );
+        two_n[g] = _mm512_castsi512_pd(_mm512_slli_epi64::<52>(_mm512_add_epi64(
+            k_bits,
+            _mm512_set1_epi64(1023),
+        )));
+        r[g] = _mm512_sub_pd(
+            _mm512_sub_pd(z, _mm512_mul_pd(k, c(LN2_HI))),
+            _mm512_mul_pd(k, c(LN2_LO)),
+        );
+    }
+    let mut p = [c(TAYLOR[12]); GROUP];
+    for &t in TAYLOR[..12].iter().rev() {
+        // SAFETY: register-only arithmetic (vmulpd, vaddpd) on AVX-512F
+        // registers, which this function's target feature provides.
+        unsafe {
+            std::arch::asm!(
+            "vmulpd {p0}, {p0}, {r0}",
+            "vmulpd {p1}, {p1}, {r1}",
+            "vmulpd {p2}, {p2}, {r2}",
+            "vmulpd {p3}, {p3}, {r3}",
+            "vmulpd {p4}, {p4}, {r4}",
+            "vmulpd {p5}, {p5}, {r5}",
+            "vmulpd {p6}, {p6}, {r6}",
+            "vaddpd {p0}, {p0}, {c}",
+            "vaddpd {p1}, {p1}, {c}",
+            "vaddpd {p2}, {p2}, {c}",
+            "vaddpd {p3}, {p3}, {c}",
+            "vaddpd {p4}, {p4}, {c}",
+            "vaddpd {p5}, {p5}, {c}",
+            "vaddpd {p6}, {p6}, {c}",
+            p0 = inout(zmm_reg) p[0],
+            p1 = inout(zmm_reg) p[1],
+            p2 = inout(zmm_reg) p[2],
+            p3 = inout(zmm_reg) p[3],
+            p4 = inout(zmm_reg) p[4],
+            p5 = inout(zmm_reg) p[5],
+            p6 = inout(zmm_reg) p[6],
+            r0 = in(zmm_reg) r[0],
+            r1 = in(zmm_reg) r[1],
+            r2 = in(zmm_reg) r[2],
+            r3 = in(zmm_reg) r[3],
+            r4 = in(zmm_reg) r[4],
+            r5 = in(zmm_reg) r[5],
+            r6 = in(zmm_reg) r[6],
+            c = in(zmm_reg) c(t),
+                options(pure, nomem, nostack),
+            );
+        }
+    }
+    let sign = _mm512_set1_epi64(i64::MIN);
+    for g in 0..GROUP {
+        let n = lanes(g);
+        if n == 0 {
+            continue;
+        }
+        let m = _mm512_add_pd(
+            _mm512_mul_pd(two_n[g], _mm512_mul_pd(p[g], r[g])),
+            _mm512_sub_pd(two_n[g], c(1.0)),
+        );
+        let q = _mm512_div_pd(m, _mm512_add_pd(m, c(2.0)));
+        // copysign(q, x): the magnitude bits of q, the sign bit of x
+        let t = _mm512_castsi512_pd(_mm512_or_si512(
+            _mm512_andnot_si512(sign, _mm512_castpd_si512(q)),
+            _mm512_and_si512(sign, _mm512_castpd_si512(v[g])),
+        ));
+        let t = _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_UNORD_Q>(v[g], v[g]), t, v[g]);
+        if n == 8 {
+            // SAFETY: x holds eight values from 8 g on.
+            unsafe { _mm512_storeu_pd(x.as_mut_ptr().add(8 * g), t) };
+        } else {
+            let mut out = [0.0f64; 8];
+            // SAFETY: `out` holds eight f64.
+            unsafe { _mm512_storeu_pd(out.as_mut_ptr(), t) };
+            if let Some(dst) = x.get_mut(8 * g..8 * g + n) {
+                copy(dst, &out);
+            }
+        }
     }
 }
 
