@@ -164,6 +164,18 @@ pub(crate) fn affine(
         return unsafe { affine_small_avx2::<1>(out, init, w, x, q) };
     }
     let _ = isa;
+    let mut i0 = 0;
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx512
+        && rows >= 8
+        && w.len() >= rows * x.len()
+        && init.is_none_or(|b| b.len() >= rows)
+        && q.is_none_or(|(q, r)| q.len() >= rows * r.len())
+    {
+        // SAFETY: AVX-512F was detected (`Isa::Avx512`); lengths checked
+        // above.
+        i0 = unsafe { affine_avx512(out, init, w, x, q) };
+    }
     if rows <= 4 {
         // few rows (an output layer): the sums stay in registers already
         match init {
@@ -176,7 +188,6 @@ pub(crate) fn affine(
         }
         return;
     }
-    let mut i0 = 0;
     while i0 + BLOCK <= rows {
         affine_block::<BLOCK>(out, init, w, x, q, i0);
         i0 += BLOCK;
@@ -192,6 +203,88 @@ pub(crate) fn affine(
     while i0 < rows {
         affine_block::<1>(out, init, w, x, q, i0);
         i0 += 1;
+    }
+}
+
+/// The rows of [`affine`] in whole AVX-512 vectors (64, then 32, 16 and 8
+/// rows at a time), each lane summed in the order of [`affine_block`];
+/// returns how many rows it did (the rest, fewer than 8, are the caller's).
+/// The caller checks that `init` has out.len() values and W, Q out.len()
+/// per column of x, r.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn affine_avx512(
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    w: &[f64],
+    x: &[f64],
+    q: Option<(&[f64], &[f64])>,
+) -> usize {
+    let rows = out.len();
+    let mut i0 = 0;
+    // SAFETY (all four): rows i0 .. i0 + 8 V <= rows, checked before each.
+    while i0 + 64 <= rows {
+        unsafe { block_avx512::<8>(out, init, w, x, q, i0) };
+        i0 += 64;
+    }
+    if i0 + 32 <= rows {
+        unsafe { block_avx512::<4>(out, init, w, x, q, i0) };
+        i0 += 32;
+    }
+    if i0 + 16 <= rows {
+        unsafe { block_avx512::<2>(out, init, w, x, q, i0) };
+        i0 += 16;
+    }
+    if i0 + 8 <= rows {
+        unsafe { block_avx512::<1>(out, init, w, x, q, i0) };
+        i0 += 8;
+    }
+    i0
+}
+
+/// Rows i0 .. i0 + 8 V of [`affine`] in V AVX-512 vectors: init, then
+/// + W[., j] x_j for every column in order, then the columns of Q (a
+/// product then a sum, never fused). The caller checks i0 + 8 V <=
+/// out.len() and the lengths of [`affine_avx512`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn block_avx512<const V: usize>(
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    w: &[f64],
+    x: &[f64],
+    q: Option<(&[f64], &[f64])>,
+    i0: usize,
+) {
+    use std::arch::x86_64::{
+        __m512d, _mm512_add_pd, _mm512_loadu_pd, _mm512_mul_pd, _mm512_set1_pd, _mm512_setzero_pd,
+        _mm512_storeu_pd,
+    };
+    let rows = out.len();
+    let mut acc: [__m512d; V] = [_mm512_setzero_pd(); V];
+    // SAFETY (all loads and stores): rows i0 .. i0 + 8 V of `out`, `init`
+    // and of every column of W (Q), within them as the caller checked.
+    if let Some(b) = init {
+        for (v, a) in acc.iter_mut().enumerate() {
+            *a = unsafe { _mm512_loadu_pd(b.as_ptr().add(i0 + 8 * v)) };
+        }
+    }
+    let mut add = |m: &[f64], u: &[f64]| {
+        for (j, &uj) in u.iter().enumerate() {
+            let uv = _mm512_set1_pd(uj);
+            for (v, a) in acc.iter_mut().enumerate() {
+                let col = unsafe { _mm512_loadu_pd(m.as_ptr().add(j * rows + i0 + 8 * v)) };
+                *a = _mm512_add_pd(*a, _mm512_mul_pd(col, uv));
+            }
+        }
+    };
+    add(w, x);
+    if let Some((q, r)) = q {
+        add(q, r);
+    }
+    for (v, a) in acc.iter().enumerate() {
+        unsafe { _mm512_storeu_pd(out.as_mut_ptr().add(i0 + 8 * v), *a) };
     }
 }
 
