@@ -173,11 +173,11 @@ struct OutputBlock {
 
 impl Mnn {
     /// One forward step on the input already in `self.x`, on the network's
-    /// own state (training).
+    /// own state (training, in [`Isa::training`]).
     #[inline(always)]
     pub(crate) fn forward(&mut self) {
         forward_parts(
-            self.isa,
+            self.isa.training(),
             &self.layers,
             &self.a,
             &self.c,

@@ -21,11 +21,10 @@ pub(crate) enum Isa {
     Portable,
     /// AVX2 (256-bit vectors).
     Avx2,
-    /// AVX2 loops, and the hidden levels' tanh in AVX-512F (512-bit) vectors
-    /// ([`super::activation::tanh_inplace`]), whose long chain per value
-    /// gains from eight values a vector (benches/README.md). The
-    /// matrix-vector loops stay AVX2: the 11-100-3 network's vectors are
-    /// short, and they were measured slower in 512-bit code.
+    /// AVX-512F (512-bit vectors) for the hidden levels of inference: their
+    /// matrix-vector rows ([`affine`]) and tanh
+    /// ([`super::activation::tanh_inplace`]); the rest as [`Isa::Avx2`].
+    /// Training stays AVX2 ([`Isa::training`]).
     Avx512,
 }
 
@@ -45,6 +44,16 @@ impl Isa {
     #[inline(always)]
     pub(crate) fn avx2(self) -> bool {
         self >= Isa::Avx2
+    }
+
+    /// The instruction set training runs in: at most AVX2. AVX-512 code
+    /// lowers the core's clock for the code around it too, and training's
+    /// optimizer and backward pass, most of its time, gain nothing from it:
+    /// measured with the forward step in AVX-512, one-step Adam training of
+    /// the 11-100-3 network ran 6 % slower (benches/README.md).
+    #[inline(always)]
+    pub(crate) fn training(self) -> Self {
+        self.min(Isa::Avx2)
     }
 
     /// Every instruction set this CPU runs, narrowest first (for tests).

@@ -323,7 +323,7 @@ impl Mnn {
         // dependent operations (reductions, square roots, divisions) overlap
         // the others'; each matrix sees the same operations as in `project`
         if let Some(s) = self.target_norm {
-            let (mode, isa) = (self.cfg.norm, self.isa);
+            let (mode, isa) = (self.cfg.norm, self.isa.training());
             for _ in 0..iterations.max(1) {
                 for l in self.layers.iter_mut() {
                     l.pi_w.step_v(isa, &l.w);
