@@ -173,7 +173,6 @@ pub(crate) fn affine(
         return unsafe { affine_small_avx2::<1>(out, init, w, x, q) };
     }
     let _ = isa;
-    let mut i0 = 0;
     #[cfg(target_arch = "x86_64")]
     if isa == Isa::Avx512
         && rows >= 8
@@ -183,7 +182,7 @@ pub(crate) fn affine(
     {
         // SAFETY: AVX-512F was detected (`Isa::Avx512`); lengths checked
         // above.
-        i0 = unsafe { affine_avx512(out, init, w, x, q) };
+        return unsafe { affine_avx512(out, init, w, x, q) };
     }
     if rows <= 4 {
         // few rows (an output layer): the sums stay in registers already
@@ -197,6 +196,7 @@ pub(crate) fn affine(
         }
         return;
     }
+    let mut i0 = 0;
     while i0 + BLOCK <= rows {
         affine_block::<BLOCK>(out, init, w, x, q, i0);
         i0 += BLOCK;
@@ -215,11 +215,17 @@ pub(crate) fn affine(
     }
 }
 
-/// The rows of [`affine`] in whole AVX-512 vectors (64, then 32, 16 and 8
-/// rows at a time), each lane summed in the order of [`affine_block`];
-/// returns how many rows it did (the rest, fewer than 8, are the caller's).
-/// The caller checks that `init` has out.len() values and W, Q out.len()
-/// per column of x, r.
+/// Vectors of eight rows in one block of [`affine_avx512`]: 12 sums, a
+/// column vector and the broadcast input in registers (of 32), and enough
+/// independent sums to keep the adders busy.
+#[cfg(target_arch = "x86_64")]
+const BLOCK_VECTORS: usize = 12;
+
+/// [`affine`] in AVX-512: blocks of [`BLOCK_VECTORS`] vectors of eight
+/// rows, the last block as many vectors as the rows left need, its last
+/// vector masked to the rows there are; each lane summed in the order of
+/// [`affine_block`]. The caller checks that `init` has out.len() values and
+/// W, Q out.len() per column of x, r.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn affine_avx512(
@@ -228,33 +234,33 @@ unsafe fn affine_avx512(
     w: &[f64],
     x: &[f64],
     q: Option<(&[f64], &[f64])>,
-) -> usize {
+) {
     let rows = out.len();
     let mut i0 = 0;
-    // SAFETY (all four): rows i0 .. i0 + 8 V <= rows, checked before each.
-    while i0 + 64 <= rows {
-        unsafe { block_avx512::<8>(out, init, w, x, q, i0) };
-        i0 += 64;
+    while i0 < rows {
+        let left = rows - i0;
+        let vectors = left.div_ceil(8).min(BLOCK_VECTORS);
+        let last = (left - 8 * (vectors - 1)).min(8);
+        let mask = (((1u16 << last) - 1) & 0xff) as u8;
+        macro_rules! block {
+            ($($v:literal)*) => {
+                match vectors {
+                    // SAFETY: rows i0 .. i0 + 8 (V - 1) + last <= rows.
+                    $($v => unsafe { block_avx512::<$v>(out, init, w, x, q, i0, mask) },)*
+                    _ => return,
+                }
+            };
+        }
+        block!(1 2 3 4 5 6 7 8 9 10 11 12);
+        i0 += 8 * vectors;
     }
-    if i0 + 32 <= rows {
-        unsafe { block_avx512::<4>(out, init, w, x, q, i0) };
-        i0 += 32;
-    }
-    if i0 + 16 <= rows {
-        unsafe { block_avx512::<2>(out, init, w, x, q, i0) };
-        i0 += 16;
-    }
-    if i0 + 8 <= rows {
-        unsafe { block_avx512::<1>(out, init, w, x, q, i0) };
-        i0 += 8;
-    }
-    i0
 }
 
-/// Rows i0 .. i0 + 8 V of [`affine`] in V AVX-512 vectors: init, then
-/// + W[., j] x_j for every column in order, then the columns of Q (a
-/// product then a sum, never fused). The caller checks i0 + 8 V <=
-/// out.len() and the lengths of [`affine_avx512`].
+/// Rows i0 .. i0 + 8 (V - 1) + (the lanes of `last`) of [`affine`] in V
+/// AVX-512 vectors: init, then + W[., j] x_j for every column in order,
+/// then the columns of Q (a product then a sum, never fused). The last
+/// vector loads and stores only the lanes of `last`. The caller checks that
+/// those rows lie within out.len() and the lengths of [`affine_avx512`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
@@ -265,35 +271,50 @@ unsafe fn block_avx512<const V: usize>(
     x: &[f64],
     q: Option<(&[f64], &[f64])>,
     i0: usize,
+    last: u8,
 ) {
     use std::arch::x86_64::{
-        __m512d, _mm512_add_pd, _mm512_loadu_pd, _mm512_mul_pd, _mm512_set1_pd, _mm512_setzero_pd,
-        _mm512_storeu_pd,
+        __m512d, _mm512_add_pd, _mm512_mask_storeu_pd, _mm512_maskz_loadu_pd, _mm512_mul_pd,
+        _mm512_set1_pd, _mm512_setzero_pd, _mm512_storeu_pd,
     };
     let rows = out.len();
+    let mask = |v: usize| if v + 1 == V { last } else { 0xff };
     let mut acc: [__m512d; V] = [_mm512_setzero_pd(); V];
-    // SAFETY (all loads and stores): rows i0 .. i0 + 8 V of `out`, `init`
-    // and of every column of W (Q), within them as the caller checked.
+    // SAFETY (all loads and stores): the masked lanes of rows i0 .. of
+    // `out`, `init` and of every column of W (Q), within them as the caller
+    // checked.
     if let Some(b) = init {
         for (v, a) in acc.iter_mut().enumerate() {
-            *a = unsafe { _mm512_loadu_pd(b.as_ptr().add(i0 + 8 * v)) };
+            *a = unsafe { _mm512_maskz_loadu_pd(mask(v), b.as_ptr().add(i0 + 8 * v)) };
         }
     }
-    let mut add = |m: &[f64], u: &[f64]| {
-        for (j, &uj) in u.iter().enumerate() {
-            let uv = _mm512_set1_pd(uj);
-            for (v, a) in acc.iter_mut().enumerate() {
-                let col = unsafe { _mm512_loadu_pd(m.as_ptr().add(j * rows + i0 + 8 * v)) };
-                *a = _mm512_add_pd(*a, _mm512_mul_pd(col, uv));
+    // the columns of m times u, in order (a macro rather than a closure,
+    // which the compiler left out of line with the sums behind a pointer)
+    macro_rules! add_columns {
+        ($m:expr, $u:expr) => {
+            for (j, &uj) in $u.iter().enumerate() {
+                let uv = _mm512_set1_pd(uj);
+                for (v, a) in acc.iter_mut().enumerate() {
+                    let p = $m.as_ptr().wrapping_add(j * rows + i0 + 8 * v);
+                    let col = unsafe { _mm512_maskz_loadu_pd(mask(v), p) };
+                    *a = _mm512_add_pd(*a, _mm512_mul_pd(col, uv));
+                }
             }
-        }
-    };
-    add(w, x);
-    if let Some((q, r)) = q {
-        add(q, r);
+        };
     }
+    add_columns!(w, x);
+    if let Some((q, r)) = q {
+        add_columns!(q, r);
+    }
+    // plain stores but for the last vector: a masked store does not forward
+    // to the loads that read `out` next (tanh)
     for (v, a) in acc.iter().enumerate() {
-        unsafe { _mm512_storeu_pd(out.as_mut_ptr().add(i0 + 8 * v), *a) };
+        let p = out.as_mut_ptr().wrapping_add(i0 + 8 * v);
+        if v + 1 < V || last == 0xff {
+            unsafe { _mm512_storeu_pd(p, *a) };
+        } else {
+            unsafe { _mm512_mask_storeu_pd(p, last, *a) };
+        }
     }
 }
 
