@@ -15,32 +15,54 @@ use crate::linalg;
 /// The instruction set a network's loops run in, detected at run time. The
 /// results are bit-identical in all of them (tested): the loops fix their
 /// order of operations and never fuse a multiply and an add.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub(crate) enum Isa {
     /// Baseline x86-64 (SSE2) or another architecture.
     Portable,
-    /// AVX2 (256-bit vectors). AVX-512 gives the same bits too but was
-    /// measured slower for these loops (the 11-100-3 network's vectors are
-    /// short and 512-bit code runs on fewer ports).
+    /// AVX2 (256-bit vectors).
     Avx2,
+    /// AVX-512F (512-bit vectors) for the hidden levels of inference: their
+    /// matrix-vector rows ([`affine`]) and tanh
+    /// ([`super::activation::tanh_inplace`]); the rest as [`Isa::Avx2`].
+    /// Training stays AVX2 ([`Isa::training`]).
+    Avx512,
 }
 
 impl Isa {
     /// The widest instruction set this CPU runs.
     pub(crate) fn detect() -> Self {
         if linalg::avx2_available() {
+            if linalg::avx512f_available() {
+                return Isa::Avx512;
+            }
             return Isa::Avx2;
         }
         Isa::Portable
+    }
+
+    /// Whether the loops run in AVX2 ([`Isa::Avx2`] and wider).
+    #[inline(always)]
+    pub(crate) fn avx2(self) -> bool {
+        self >= Isa::Avx2
+    }
+
+    /// The instruction set training runs in: at most AVX2. AVX-512 code
+    /// lowers the core's clock for the code around it too, and training's
+    /// optimizer and backward pass, most of its time, gain nothing from it:
+    /// measured with the forward step in AVX-512, one-step Adam training of
+    /// the 11-100-3 network ran 6 % slower (benches/README.md).
+    #[inline(always)]
+    pub(crate) fn training(self) -> Self {
+        self.min(Isa::Avx2)
     }
 
     /// Every instruction set this CPU runs, narrowest first (for tests).
     #[cfg(test)]
     pub(crate) fn available() -> Vec<Self> {
         let best = Isa::detect();
-        [Isa::Portable, Isa::Avx2]
+        [Isa::Portable, Isa::Avx2, Isa::Avx512]
             .into_iter()
-            .filter(|&i| i as u8 <= best as u8)
+            .filter(|&i| i <= best)
             .collect()
     }
 }
@@ -58,9 +80,9 @@ macro_rules! with_isa {
                 f()
             }
             match $isa {
-                // SAFETY: `Isa::Avx2` is only chosen when the CPU was
-                // detected to run it (`Isa::detect`).
-                $crate::mnn::kernels::Isa::Avx2 => unsafe {
+                // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only chosen
+                // when the CPU was detected to run AVX2 (`Isa::detect`).
+                $crate::mnn::kernels::Isa::Avx2 | $crate::mnn::kernels::Isa::Avx512 => unsafe {
                     avx2(
                         #[inline(always)]
                         || $body,
@@ -141,16 +163,27 @@ pub(crate) fn affine(
 ) {
     let rows = out.len();
     #[cfg(target_arch = "x86_64")]
-    if isa == Isa::Avx2
+    if isa.avx2()
         && (2..=4).contains(&rows)
         && w.len() >= rows * x.len()
         && init.is_none_or(|b| b.len() >= rows)
         && q.is_none_or(|(q, r)| q.len() >= rows * r.len())
     {
-        // SAFETY: AVX2 was detected (`Isa::Avx2`); lengths checked above.
-        return unsafe { affine_small_avx2(out, init, w, x, q) };
+        // SAFETY: AVX2 was detected (`isa.avx2()`); lengths checked above.
+        return unsafe { affine_small_avx2::<1>(out, init, w, x, q) };
     }
     let _ = isa;
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx512
+        && rows >= 8
+        && w.len() >= rows * x.len()
+        && init.is_none_or(|b| b.len() >= rows)
+        && q.is_none_or(|(q, r)| q.len() >= rows * r.len())
+    {
+        // SAFETY: AVX-512F was detected (`Isa::Avx512`); lengths checked
+        // above.
+        return unsafe { affine_avx512(out, init, w, x, q) };
+    }
     if rows <= 4 {
         // few rows (an output layer): the sums stay in registers already
         match init {
@@ -182,6 +215,109 @@ pub(crate) fn affine(
     }
 }
 
+/// Vectors of eight rows in one block of [`affine_avx512`]: 12 sums, a
+/// column vector and the broadcast input in registers (of 32), and enough
+/// independent sums to keep the adders busy.
+#[cfg(target_arch = "x86_64")]
+const BLOCK_VECTORS: usize = 12;
+
+/// [`affine`] in AVX-512: blocks of [`BLOCK_VECTORS`] vectors of eight
+/// rows, the last block as many vectors as the rows left need, its last
+/// vector masked to the rows there are; each lane summed in the order of
+/// [`affine_block`]. The caller checks that `init` has out.len() values and
+/// W, Q out.len() per column of x, r.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn affine_avx512(
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    w: &[f64],
+    x: &[f64],
+    q: Option<(&[f64], &[f64])>,
+) {
+    let rows = out.len();
+    let mut i0 = 0;
+    while i0 < rows {
+        let left = rows - i0;
+        let vectors = left.div_ceil(8).min(BLOCK_VECTORS);
+        let last = (left - 8 * (vectors - 1)).min(8);
+        let mask = (((1u16 << last) - 1) & 0xff) as u8;
+        macro_rules! block {
+            ($($v:literal)*) => {
+                match vectors {
+                    // SAFETY: rows i0 .. i0 + 8 (V - 1) + last <= rows.
+                    $($v => unsafe { block_avx512::<$v>(out, init, w, x, q, i0, mask) },)*
+                    _ => return,
+                }
+            };
+        }
+        block!(1 2 3 4 5 6 7 8 9 10 11 12);
+        i0 += 8 * vectors;
+    }
+}
+
+/// Rows i0 .. i0 + 8 (V - 1) + (the lanes of `last`) of [`affine`] in V
+/// AVX-512 vectors: init, then + W[., j] x_j for every column in order,
+/// then the columns of Q (a product then a sum, never fused). The last
+/// vector loads and stores only the lanes of `last`. The caller checks that
+/// those rows lie within out.len() and the lengths of [`affine_avx512`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn block_avx512<const V: usize>(
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    w: &[f64],
+    x: &[f64],
+    q: Option<(&[f64], &[f64])>,
+    i0: usize,
+    last: u8,
+) {
+    use std::arch::x86_64::{
+        __m512d, _mm512_add_pd, _mm512_mask_storeu_pd, _mm512_maskz_loadu_pd, _mm512_mul_pd,
+        _mm512_set1_pd, _mm512_setzero_pd, _mm512_storeu_pd,
+    };
+    let rows = out.len();
+    let mask = |v: usize| if v + 1 == V { last } else { 0xff };
+    let mut acc: [__m512d; V] = [_mm512_setzero_pd(); V];
+    // SAFETY (all loads and stores): the masked lanes of rows i0 .. of
+    // `out`, `init` and of every column of W (Q), within them as the caller
+    // checked.
+    if let Some(b) = init {
+        for (v, a) in acc.iter_mut().enumerate() {
+            *a = unsafe { _mm512_maskz_loadu_pd(mask(v), b.as_ptr().add(i0 + 8 * v)) };
+        }
+    }
+    // the columns of m times u, in order (a macro rather than a closure,
+    // which the compiler left out of line with the sums behind a pointer)
+    macro_rules! add_columns {
+        ($m:expr, $u:expr) => {
+            for (j, &uj) in $u.iter().enumerate() {
+                let uv = _mm512_set1_pd(uj);
+                for (v, a) in acc.iter_mut().enumerate() {
+                    let p = $m.as_ptr().wrapping_add(j * rows + i0 + 8 * v);
+                    let col = unsafe { _mm512_maskz_loadu_pd(mask(v), p) };
+                    *a = _mm512_add_pd(*a, _mm512_mul_pd(col, uv));
+                }
+            }
+        };
+    }
+    add_columns!(w, x);
+    if let Some((q, r)) = q {
+        add_columns!(q, r);
+    }
+    // plain stores but for the last vector: a masked store does not forward
+    // to the loads that read `out` next (tanh)
+    for (v, a) in acc.iter().enumerate() {
+        let p = out.as_mut_ptr().wrapping_add(i0 + 8 * v);
+        if v + 1 < V || last == 0xff {
+            unsafe { _mm512_storeu_pd(p, *a) };
+        } else {
+            unsafe { _mm512_mask_storeu_pd(p, last, *a) };
+        }
+    }
+}
+
 /// The lanes of a vector that hold `rows` (2 to 4) values.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
@@ -190,12 +326,62 @@ fn row_mask(rows: usize) -> std::arch::x86_64::__m256i {
     std::arch::x86_64::_mm256_setr_epi64x(lane(0), lane(1), lane(2), lane(3))
 }
 
-/// [`affine`] for 2 to 4 rows: the rows' sums in one vector, each lane
-/// summed in the order of [`linalg::gemv_add`]. The caller checks that
-/// `init` has `rows` values and W, Q `rows` per column of x, r.
+/// [`affine`] of `steps` inputs through the same W and Q: `out` (steps x
+/// rows), `x` (steps x x.len() / steps) and `r` (steps x r.len() / steps)
+/// row-major, every step's rows exactly as [`affine`] gives them.
+///
+/// With `isa` AVX2, two to four rows and [`STEPS`] steps, the steps' sums
+/// run side by side: each output's additions form one chain whose order the
+/// bits fix (2 N additions for an N-wide level below, each waiting on the
+/// last), and [`STEPS`] of them interleaved keep the adders busy where one
+/// leaves them waiting. Otherwise one step after another.
+#[inline(always)]
+pub(crate) fn affine_steps(
+    isa: Isa,
+    out: &mut [f64],
+    steps: usize,
+    init: Option<&[f64]>,
+    w: &[f64],
+    x: &[f64],
+    q: Option<(&[f64], &[f64])>,
+) {
+    if steps == 0 {
+        return;
+    }
+    let (rows, cols) = (out.len() / steps, x.len() / steps);
+    let r_cols = q.map_or(0, |(_, r)| r.len() / steps);
+    #[cfg(target_arch = "x86_64")]
+    if isa.avx2()
+        && steps == STEPS
+        && (2..=4).contains(&rows)
+        && out.len() == steps * rows
+        && x.len() == steps * cols
+        && w.len() >= rows * cols
+        && init.is_none_or(|b| b.len() >= rows)
+        && q.is_none_or(|(q, r)| r.len() == steps * r_cols && q.len() >= rows * r_cols)
+    {
+        // SAFETY: AVX2 was detected (`isa.avx2()`); lengths checked above.
+        return unsafe { affine_small_avx2::<STEPS>(out, init, w, x, q) };
+    }
+    let outs = out.chunks_exact_mut(rows.max(1));
+    let xs = x.chunks_exact(cols.max(1));
+    for (s, (o, xk)) in outs.zip(xs).enumerate() {
+        let qk = q.and_then(|(q, r)| Some((q, r.get(s * r_cols..(s + 1) * r_cols)?)));
+        affine(isa, o, init, w, xk, qk);
+    }
+}
+
+/// Steps whose sums [`affine_steps`] interleaves.
+pub(crate) const STEPS: usize = 4;
+
+/// [`affine`] for 2 to 4 rows of `S` steps ([`affine_steps`]): each step's
+/// rows in one vector, each lane summed in the order of
+/// [`linalg::gemv_add`], the steps' vectors side by side. The caller checks
+/// that `out` holds S rows-value steps, `x` and `r` S equal steps, `init`
+/// `rows` values and W, Q `rows` per column of a step of x, r.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn affine_small_avx2(
+unsafe fn affine_small_avx2<const S: usize>(
     out: &mut [f64],
     init: Option<&[f64]>,
     w: &[f64],
@@ -203,34 +389,41 @@ unsafe fn affine_small_avx2(
     q: Option<(&[f64], &[f64])>,
 ) {
     use std::arch::x86_64::{
-        _mm256_add_pd, _mm256_maskload_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setzero_pd,
-        _mm256_storeu_pd,
+        __m256d, _mm256_add_pd, _mm256_maskload_pd, _mm256_mul_pd, _mm256_set1_pd,
+        _mm256_setzero_pd, _mm256_storeu_pd,
     };
-    let rows = out.len();
+    let rows = out.len() / S;
     let mask = row_mask(rows);
     // SAFETY (all loads and stores): masked to `rows` lanes, within `out`,
-    // `init` and the first rows * x.len() (rows * r.len()) values of W (Q),
-    // as the caller checked.
-    let mut acc = match init {
+    // `init` and the first rows * cols (rows * r_cols) values of W (Q);
+    // step s of x (r) is x[s cols..(s + 1) cols], as the caller checked.
+    let start = match init {
         Some(b) => unsafe { _mm256_maskload_pd(b.as_ptr(), mask) },
         None => _mm256_setzero_pd(),
     };
-    for (j, &xj) in x.iter().enumerate() {
-        let col = unsafe { _mm256_maskload_pd(w.as_ptr().add(j * rows), mask) };
-        acc = _mm256_add_pd(acc, _mm256_mul_pd(col, _mm256_set1_pd(xj)));
-    }
-    if let Some((q, r)) = q {
-        for (j, &rj) in r.iter().enumerate() {
-            let col = unsafe { _mm256_maskload_pd(q.as_ptr().add(j * rows), mask) };
-            acc = _mm256_add_pd(acc, _mm256_mul_pd(col, _mm256_set1_pd(rj)));
+    let mut acc: [__m256d; S] = [start; S];
+    let mut add = |m: &[f64], v: &[f64]| {
+        let cols = v.len() / S;
+        for j in 0..cols {
+            let col = unsafe { _mm256_maskload_pd(m.as_ptr().add(j * rows), mask) };
+            for (s, a) in acc.iter_mut().enumerate() {
+                let vj = unsafe { *v.get_unchecked(s * cols + j) };
+                *a = _mm256_add_pd(*a, _mm256_mul_pd(col, _mm256_set1_pd(vj)));
+            }
         }
+    };
+    add(w, x);
+    if let Some((q, r)) = q {
+        add(q, r);
     }
     // a plain store and a copy: a masked store would not forward to the
     // loads that read `out` next
-    let mut lanes = [0.0f64; 4];
-    // SAFETY: `lanes` holds four f64.
-    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), acc) };
-    linalg::copy(out, &lanes);
+    for (o, a) in out.chunks_exact_mut(rows).zip(&acc) {
+        let mut lanes = [0.0f64; 4];
+        // SAFETY: `lanes` holds four f64.
+        unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), *a) };
+        linalg::copy(o, &lanes);
+    }
 }
 
 /// y = W^T x, with W (rows x cols) column-major, y (cols), x (rows): the
@@ -240,8 +433,8 @@ unsafe fn affine_small_avx2(
 #[inline(always)]
 pub(crate) fn gemv_t(isa: Isa, y: &mut [f64], w: &[f64], x: &[f64]) {
     #[cfg(target_arch = "x86_64")]
-    if isa == Isa::Avx2 && x.len() > 4 {
-        // SAFETY: `Isa::Avx2` is only chosen when the CPU runs AVX2.
+    if isa.avx2() && x.len() > 4 {
+        // SAFETY: `isa.avx2()` only when the CPU runs AVX2.
         return unsafe { gemv_t_avx2(y, w, x) };
     }
     let _ = isa;
