@@ -201,7 +201,6 @@ fn copy_state(dst: &mut State, src: &State) {
         .iter_mut()
         .zip(&src.n)
         .chain(dst.r.iter_mut().zip(&src.r))
-        .chain(dst.prev.iter_mut().zip(&src.prev))
         .chain(dst.dmem.iter_mut().zip(&src.dmem))
     {
         d.copy_from(s);

@@ -21,7 +21,7 @@ use crate::linalg::copy;
 fn update_memory(
     a: Option<&DVector<f64>>,
     r: Option<&mut DVector<f64>>,
-    prev: Option<&DVector<f64>>,
+    prev: Option<&[f64]>,
     dmem: Option<&mut DVector<f64>>,
 ) {
     let (Some(a), Some(r), Some(prev), Some(dmem)) = (a, r, prev, dmem) else {
@@ -30,7 +30,7 @@ fn update_memory(
     let n = r.len();
     let (Some(r), Some(p), Some(d), Some(a)) = (
         r.as_mut_slice().get_mut(..n),
-        prev.as_slice().get(..n),
+        prev.get(..n),
         dmem.as_mut_slice().get_mut(..n),
         a.as_slice().get(..n),
     ) else {
@@ -45,31 +45,49 @@ fn update_memory(
 
 /// The part of a forward step below the output layer, for the network made
 /// of `layers` with memory coefficients `a`, on the memory `st` with input
-/// `x` (N_0 values): the memories of levels 0..L-1, the input level, the
-/// hidden layers 1..L-1, and levels 0..L-1 kept as the next step's previous
-/// activations. Nothing of it reads level L, so the output layers of several
-/// steps can follow together ([`Mnn::predict_in`]).
+/// `x` (N_0 values): the memories of levels 0..L-1 from the previous
+/// activations still in `st.n`, then the input level and the hidden layers
+/// 1..L-1 over them. Nothing of it reads level L, so the output layers of
+/// several steps can follow together ([`Mnn::predict_in`]).
+///
+/// `x_prev` is the previous step's input when the caller holds it (then
+/// `st.n[0]` is neither read nor written: the caller keeps it); `None` takes
+/// it from `st.n[0]` and leaves `x` there.
 ///
 /// `st` must have the network's shape ([`Mnn::fits`]); entries that do not
 /// line up are skipped rather than indexed.
 #[inline(always)]
-fn forward_below(isa: Isa, layers: &[Layer], a: &[DVector<f64>], st: &mut State, x: &[f64]) {
+fn forward_below(
+    isa: Isa,
+    layers: &[Layer],
+    a: &[DVector<f64>],
+    st: &mut State,
+    x: &[f64],
+    x_prev: Option<&[f64]>,
+) {
     let big_l = layers.len();
+    let State { n, r, dmem, .. } = st;
     for l in 0..big_l {
-        update_memory(
-            a.get(l),
-            st.r.get_mut(l),
-            st.prev.get(l),
-            st.dmem.get_mut(l),
-        );
+        let prev = match (l, x_prev) {
+            (0, Some(p)) => Some(p),
+            _ => n.get(l).map(|v| v.as_slice()),
+        };
+        update_memory(a.get(l), r.get_mut(l), prev, dmem.get_mut(l));
     }
-    if let Some(n0) = st.n.first_mut() {
-        copy(n0.as_mut_slice(), x);
+    if x_prev.is_none() {
+        if let Some(n0) = n.first_mut() {
+            copy(n0.as_mut_slice(), x);
+        }
     }
     for (l, layer) in layers.iter().enumerate().take(big_l.saturating_sub(1)) {
         // weight layer l + 1 maps level l to level l + 1
-        let (lo, hi) = st.n.split_at_mut(l + 1);
-        let (Some(input), Some(out), Some(mem)) = (lo.last(), hi.first_mut(), st.r.get(l)) else {
+        let (lo, hi) = n.split_at_mut(l + 1);
+        let input = if l == 0 {
+            Some(x)
+        } else {
+            lo.last().map(|v| v.as_slice())
+        };
+        let (Some(input), Some(out), Some(mem)) = (input, hi.first_mut(), r.get(l)) else {
             continue;
         };
         let out = out.as_mut_slice();
@@ -78,58 +96,37 @@ fn forward_below(isa: Isa, layers: &[Layer], a: &[DVector<f64>], st: &mut State,
             out,
             Some(layer.b.as_slice()),
             layer.w.as_slice(),
-            input.as_slice(),
+            input,
             Some((layer.q.as_slice(), mem.as_slice())),
         );
         tanh_inplace(isa, out);
     }
-    for (prev, n) in st
-        .prev
-        .as_mut_slice()
-        .iter_mut()
-        .zip(st.n.iter())
-        .take(big_l)
-    {
-        copy(prev.as_mut_slice(), n.as_slice());
-    }
 }
 
-/// The output level of a forward step whose output layer has left n^L_k in
-/// `st`: the output memory r^L_k (from y_{k-1}, with coefficients `a_out`),
-/// y_k = n^L_k (+ `c` r^L_k with `output_memory`) in `st.y`, and y_k kept
-/// as the next step's previous output.
+/// The output y_k = n^L_k (+ `c` r^L_k with `output_memory`) into `y`.
 #[inline(always)]
-fn forward_output(
-    a_out: Option<&DVector<f64>>,
+fn output_of(
     c: &DVector<f64>,
     output_memory: bool,
-    st: &mut State,
+    n_l: &[f64],
+    r_l: Option<&[f64]>,
+    y: &mut [f64],
 ) {
-    update_memory(a_out, st.r.last_mut(), st.prev.last(), st.dmem.last_mut());
-    if let Some(out) = st.n.last() {
-        copy(st.y.as_mut_slice(), out.as_slice());
-    }
-    if output_memory {
-        if let Some(r_out) = st.r.last() {
-            for ((y, &c), &r) in
-                st.y.as_mut_slice()
-                    .iter_mut()
-                    .zip(c.as_slice())
-                    .zip(r_out.as_slice())
-            {
-                *y += c * r;
+    match (output_memory, r_l) {
+        (true, Some(r_l)) => {
+            for (((y, &n), &c), &r) in y.iter_mut().zip(n_l).zip(c.as_slice()).zip(r_l) {
+                *y = n + c * r;
             }
         }
-    }
-    if let Some(prev_out) = st.prev.last_mut() {
-        copy(prev_out.as_mut_slice(), st.y.as_slice());
+        _ => copy(y, n_l),
     }
 }
 
 /// One forward step of the network made of `layers`, memory coefficients `a`
 /// and output feedback `c` on the memory `st` with input `x` (N_0 values):
 /// leaves y_k in `st.y` and everything the backward pass needs in `st`.
-/// [`forward_below`], the output layer, [`forward_output`].
+/// [`forward_below`], the output layer, the output memory r^L_k (from
+/// y_{k-1}, still in `st.y`, with coefficients `a[L]`), [`output_of`].
 #[inline(always)]
 fn forward_parts(
     isa: Isa,
@@ -140,13 +137,12 @@ fn forward_parts(
     st: &mut State,
     x: &[f64],
 ) {
-    forward_below(isa, layers, a, st, x);
+    forward_below(isa, layers, a, st, x, None);
     let big_l = layers.len();
+    let State { n, r, dmem, y } = st;
     if let Some(layer) = layers.last() {
-        let (lo, hi) = st.n.split_at_mut(big_l);
-        if let (Some(input), Some(out), Some(mem)) =
-            (lo.last(), hi.first_mut(), st.r.get(big_l - 1))
-        {
+        let (lo, hi) = n.split_at_mut(big_l);
+        if let (Some(input), Some(out), Some(mem)) = (lo.last(), hi.first_mut(), r.get(big_l - 1)) {
             affine(
                 isa,
                 out.as_mut_slice(),
@@ -157,7 +153,21 @@ fn forward_parts(
             );
         }
     }
-    forward_output(a.get(big_l), c, output_memory, st);
+    update_memory(
+        a.get(big_l),
+        r.last_mut(),
+        Some(y.as_slice()),
+        dmem.last_mut(),
+    );
+    if let Some(n_l) = n.last() {
+        output_of(
+            c,
+            output_memory,
+            n_l.as_slice(),
+            r.last().map(|v| v.as_slice()),
+            y.as_mut_slice(),
+        );
+    }
 }
 
 /// The inputs of the output layer for [`STEPS`] steps and its results
@@ -226,7 +236,6 @@ impl Mnn {
         let own = &self.state;
         same(&st.n, &own.n)
             && same(&st.r, &own.r)
-            && same(&st.prev, &own.prev)
             && same(&st.dmem, &own.dmem)
             && st.y.len() == own.y.len()
     }
@@ -392,20 +401,35 @@ impl Mnn {
         let mut k = 0;
         for &len in segments {
             mem.clear();
+            let first = k;
             let mut left = len;
+            let mut last = 0;
             while left > 0 {
                 let steps = left.min(STEPS);
                 for s in 0..steps {
+                    let row = k + s;
+                    // the previous row of X is the previous input (st.n[0]
+                    // is set once, at the end of the segment)
+                    let x_prev = match row.checked_sub(1) {
+                        Some(p) if row > first => x.get(p * n_in..row * n_in),
+                        _ => None,
+                    };
                     let (Some(xk), Some(below), Some(memory)) = (
-                        x.get((k + s) * n_in..(k + s + 1) * n_in),
+                        x.get(row * n_in..(row + 1) * n_in),
                         blk.below.get_mut(s * n_below..(s + 1) * n_below),
                         blk.memory.get_mut(s * n_below..(s + 1) * n_below),
                     ) else {
                         return;
                     };
-                    forward_below(self.isa, &self.layers, &self.a, mem, xk);
-                    if let (Some(n), Some(r)) = (mem.n.get(big_l - 1), mem.r.get(big_l - 1)) {
-                        copy(below, n.as_slice());
+                    forward_below(self.isa, &self.layers, &self.a, mem, xk, x_prev);
+                    // level L - 1 (the input itself when L = 1: then
+                    // st.n[0] is not kept here)
+                    let top = match big_l {
+                        1 => Some(xk),
+                        _ => mem.n.get(big_l - 1).map(|v| v.as_slice()),
+                    };
+                    if let (Some(n), Some(r)) = (top, mem.r.get(big_l - 1)) {
+                        copy(below, n);
                         copy(memory, r.as_slice());
                     }
                 }
@@ -426,19 +450,53 @@ impl Mnn {
                     Some((layer.q.as_slice(), memory)),
                 );
                 for s in 0..steps {
-                    let (Some(nk), Some(yk), Some(n_l)) = (
+                    // y_k straight into its row, from y_{k-1} in the row
+                    // before (in the memory at the segment start)
+                    let row = k + s;
+                    let (done, rest) = out.split_at_mut(row * n_out);
+                    let y_prev = if row > first {
+                        done.get(done.len().saturating_sub(n_out)..)
+                    } else {
+                        Some(mem.y.as_slice())
+                    };
+                    let (Some(nk), Some(yk)) = (
                         blk.out.get(s * n_out..(s + 1) * n_out),
-                        out.get_mut((k + s) * n_out..(k + s + 1) * n_out),
-                        mem.n.last_mut(),
+                        rest.get_mut(..n_out),
                     ) else {
                         return;
                     };
-                    copy(n_l.as_mut_slice(), nk);
-                    forward_output(self.a.get(big_l), &self.c, self.cfg.output_memory, mem);
-                    copy(yk, mem.y.as_slice());
+                    update_memory(
+                        self.a.get(big_l),
+                        mem.r.last_mut(),
+                        y_prev,
+                        mem.dmem.last_mut(),
+                    );
+                    output_of(
+                        &self.c,
+                        self.cfg.output_memory,
+                        nk,
+                        mem.r.last().map(|v| v.as_slice()),
+                        yk,
+                    );
                 }
+                last = steps;
                 k += steps;
                 left -= steps;
+            }
+            // the memory where stepping row by row leaves it: the last input,
+            // n^L and output of the segment
+            let end = k.saturating_sub(1);
+            if let (Some(n0), Some(xk)) = (mem.n.first_mut(), x.get(end * n_in..k * n_in)) {
+                copy(n0.as_mut_slice(), xk);
+            }
+            let s = last.saturating_sub(1);
+            if let (Some(n_l), Some(nk)) =
+                (mem.n.last_mut(), blk.out.get(s * n_out..(s + 1) * n_out))
+            {
+                copy(n_l.as_mut_slice(), nk);
+            }
+            if let Some(yk) = out.get(end * n_out..k * n_out) {
+                copy(mem.y.as_mut_slice(), yk);
             }
         }
     }

@@ -169,15 +169,15 @@ pub(crate) struct Layer {
 }
 
 /// Memory and activations of the network between steps (the part that is
-/// reset at a segment start), plus the per-step buffers of training.
+/// reset at a segment start), plus the per-step buffers of training. A step
+/// reads its previous activations n^l_{k-1} and output y_{k-1} from `n` and
+/// `y` before it overwrites them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct State {
     /// n^l_k for l = 0..L (n[L] is the output level before memory feedback).
     pub(crate) n: Vec<DVector<f64>>,
     /// r^l_k for l = 0..L.
     pub(crate) r: Vec<DVector<f64>>,
-    /// n^l_{k-1} for l < L and y_{k-1} for l = L.
-    pub(crate) prev: Vec<DVector<f64>>,
     /// (n^l_{k-1} - r^l_{k-1}) of the current step, for the memory gradient.
     pub(crate) dmem: Vec<DVector<f64>>,
     /// y_k.
@@ -191,7 +191,6 @@ impl State {
         State {
             n: sizes.iter().map(|&s| z(s)).collect(),
             r: sizes.iter().map(|&s| z(s)).collect(),
-            prev: sizes.iter().map(|&s| z(s)).collect(),
             dmem: sizes.iter().map(|&s| z(s)).collect(),
             y: z(last),
         }
@@ -203,7 +202,6 @@ impl State {
             .n
             .iter_mut()
             .chain(self.r.iter_mut())
-            .chain(self.prev.iter_mut())
             .chain(self.dmem.iter_mut())
         {
             v.fill(0.0);
