@@ -47,21 +47,39 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 
 /// Copies a 2-D float64 array (any strides) into a row-major vector after
 /// checking its column count; the error names `name` and the expected shape.
-fn rows_of(name: &str, arr: &Bound<'_, PyAny>, cols: usize) -> PyResult<(Vec<f64>, usize)> {
-    let arr: PyReadonlyArray2<'_, f64> = arr.extract().map_err(|_| {
+/// A float64 (T, `cols`) numpy array `arr`, read-only, and T.
+fn rows_view<'py>(
+    name: &str,
+    arr: &Bound<'py, PyAny>,
+    cols: usize,
+) -> PyResult<(PyReadonlyArray2<'py, f64>, usize)> {
+    let arr: PyReadonlyArray2<'py, f64> = arr.extract().map_err(|_| {
         PyTypeError::new_err(format!(
             "{name}: expected a float64 numpy array of shape (T, {cols}), got {}",
             describe(arr)
         ))
     })?;
-    let view = arr.as_array();
-    let (rows, c) = view.dim();
+    let (rows, c) = arr.as_array().dim();
     if c != cols {
         return Err(PyValueError::new_err(format!(
             "{name}: expected shape (T, {cols}), got ({rows}, {c})"
         )));
     }
-    let data: Vec<f64> = view.iter().copied().collect();
+    Ok((arr, rows))
+}
+
+/// The values of `arr` row-major: borrowed when it is C-contiguous, else
+/// copied.
+fn row_major<'a>(arr: &'a PyReadonlyArray2<'_, f64>) -> Cow<'a, [f64]> {
+    match arr.as_slice() {
+        Ok(s) => Cow::Borrowed(s),
+        Err(_) => Cow::Owned(arr.as_array().iter().copied().collect()),
+    }
+}
+
+fn rows_of(name: &str, arr: &Bound<'_, PyAny>, cols: usize) -> PyResult<(Vec<f64>, usize)> {
+    let (arr, rows) = rows_view(name, arr, cols)?;
+    let data: Vec<f64> = arr.as_array().iter().copied().collect();
     Ok((data, rows))
 }
 
@@ -584,7 +602,7 @@ impl PyMnn {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let segments = opt_usize_list_arg("segments", segments)?;
         let cfg = self.config_now(py)?;
-        let (xd, rows) = rows_of("X", x, cfg.n_inputs)?;
+        let (arr, rows) = rows_view("X", x, cfg.n_inputs)?;
         if rows == 0 {
             return Err(PyValueError::new_err(format!(
                 "X: is empty, expected shape (T, {}) with T >= 1",
@@ -592,6 +610,8 @@ impl PyMnn {
             )));
         }
         let segs = segments_or_all(segments, rows);
+        // a C-contiguous X is read in place
+        let xd = row_major(&arr);
         let out = self.predict_with(py, |net, mem| net.predict_in(mem, &xd, rows, &segs))?;
         to_pyarray2(py, out, rows, cfg.n_outputs)
     }
