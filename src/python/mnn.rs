@@ -69,11 +69,12 @@ fn rows_view<'py>(
 }
 
 /// The values of `arr` row-major: borrowed when it is C-contiguous, else
-/// copied.
+/// copied (a Fortran-ordered array is contiguous too, but column-major).
 fn row_major<'a>(arr: &'a PyReadonlyArray2<'_, f64>) -> Cow<'a, [f64]> {
-    match arr.as_slice() {
-        Ok(s) => Cow::Borrowed(s),
-        Err(_) => Cow::Owned(arr.as_array().iter().copied().collect()),
+    let view = arr.as_array();
+    match view.to_slice() {
+        Some(s) => Cow::Borrowed(s),
+        None => Cow::Owned(view.iter().copied().collect()),
     }
 }
 
