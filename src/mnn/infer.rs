@@ -43,6 +43,17 @@ fn update_memory(
     }
 }
 
+// predict_loop's block holds the previous step's row beside the current one
+const _: () = assert!(STEPS >= 2);
+
+/// Where [`forward_below`] keeps the top hidden level L - 1 (L >= 2) instead
+/// of `st.n[L-1]`: n^{L-1}_k into `out`, n^{L-1}_{k-1} read from `prev`
+/// (`None`: from `st.n[L-1]`).
+struct Top<'a> {
+    out: &'a mut [f64],
+    prev: Option<&'a [f64]>,
+}
+
 /// The part of a forward step below the output layer, for the network made
 /// of `layers` with memory coefficients `a`, on the memory `st` with input
 /// `x` (N_0 values): the memories of levels 0..L-1 from the previous
@@ -52,7 +63,8 @@ fn update_memory(
 ///
 /// `x_prev` is the previous step's input when the caller holds it (then
 /// `st.n[0]` is neither read nor written: the caller keeps it); `None` takes
-/// it from `st.n[0]` and leaves `x` there.
+/// it from `st.n[0]` and leaves `x` there. `top` likewise moves level L - 1
+/// out of `st` (ignored when L = 1).
 ///
 /// `st` must have the network's shape ([`Mnn::fits`]); entries that do not
 /// line up are skipped rather than indexed.
@@ -64,12 +76,18 @@ fn forward_below(
     st: &mut State,
     x: &[f64],
     x_prev: Option<&[f64]>,
+    mut top: Option<Top<'_>>,
 ) {
     let big_l = layers.len();
+    let top_level = big_l.saturating_sub(1);
+    if top_level == 0 {
+        top = None;
+    }
     let State { n, r, dmem, .. } = st;
     for l in 0..big_l {
-        let prev = match (l, x_prev) {
-            (0, Some(p)) => Some(p),
+        let prev = match (l, x_prev, top.as_ref().and_then(|t| t.prev)) {
+            (0, Some(p), _) => Some(p),
+            (l, _, Some(p)) if l == top_level => Some(p),
             _ => n.get(l).map(|v| v.as_slice()),
         };
         update_memory(a.get(l), r.get_mut(l), prev, dmem.get_mut(l));
@@ -79,7 +97,7 @@ fn forward_below(
             copy(n0.as_mut_slice(), x);
         }
     }
-    for (l, layer) in layers.iter().enumerate().take(big_l.saturating_sub(1)) {
+    for (l, layer) in layers.iter().enumerate().take(top_level) {
         // weight layer l + 1 maps level l to level l + 1
         let (lo, hi) = n.split_at_mut(l + 1);
         let input = if l == 0 {
@@ -87,10 +105,13 @@ fn forward_below(
         } else {
             lo.last().map(|v| v.as_slice())
         };
-        let (Some(input), Some(out), Some(mem)) = (input, hi.first_mut(), r.get(l)) else {
+        let out = match top.as_mut() {
+            Some(t) if l + 1 == top_level => Some(&mut *t.out),
+            _ => hi.first_mut().map(|v| v.as_mut_slice()),
+        };
+        let (Some(input), Some(out), Some(mem)) = (input, out, r.get(l)) else {
             continue;
         };
-        let out = out.as_mut_slice();
         affine(
             isa,
             out,
@@ -137,7 +158,7 @@ fn forward_parts(
     st: &mut State,
     x: &[f64],
 ) {
-    forward_below(isa, layers, a, st, x, None);
+    forward_below(isa, layers, a, st, x, None, None);
     let big_l = layers.len();
     let State { n, r, dmem, y } = st;
     if let Some(layer) = layers.last() {
@@ -414,22 +435,29 @@ impl Mnn {
                         Some(p) if row > first => x.get(p * n_in..row * n_in),
                         _ => None,
                     };
-                    let (Some(xk), Some(below), Some(memory)) = (
-                        x.get(row * n_in..(row + 1) * n_in),
-                        blk.below.get_mut(s * n_below..(s + 1) * n_below),
-                        blk.memory.get_mut(s * n_below..(s + 1) * n_below),
-                    ) else {
+                    let Some(xk) = x.get(row * n_in..(row + 1) * n_in) else {
                         return;
                     };
-                    forward_below(self.isa, &self.layers, &self.a, mem, xk, x_prev);
-                    // level L - 1 (the input itself when L = 1: then
-                    // st.n[0] is not kept here)
-                    let top = match big_l {
-                        1 => Some(xk),
-                        _ => mem.n.get(big_l - 1).map(|v| v.as_slice()),
+                    // level L - 1 straight into the block's row s, from the
+                    // row before (wrapping: the last row of the previous
+                    // block; st.n[L-1] at the segment start and set at its
+                    // end). When L = 1 it is the input.
+                    let (head, tail) = blk.below.split_at_mut(s * n_below);
+                    let (below, after) = tail.split_at_mut(n_below.min(tail.len()));
+                    let Some(memory) = blk.memory.get_mut(s * n_below..(s + 1) * n_below) else {
+                        return;
                     };
-                    if let (Some(n), Some(r)) = (top, mem.r.get(big_l - 1)) {
-                        copy(below, n);
+                    let prev = match s {
+                        _ if row == first => None,
+                        0 => after.get(after.len().saturating_sub(n_below)..),
+                        _ => head.get((s - 1) * n_below..),
+                    };
+                    if big_l == 1 {
+                        copy(below, xk);
+                    }
+                    let top = Top { out: below, prev };
+                    forward_below(self.isa, &self.layers, &self.a, mem, xk, x_prev, Some(top));
+                    if let Some(r) = mem.r.get(big_l - 1) {
                         copy(memory, r.as_slice());
                     }
                 }
@@ -490,6 +518,13 @@ impl Mnn {
                 copy(n0.as_mut_slice(), xk);
             }
             let s = last.saturating_sub(1);
+            if let (true, Some(n_top), Some(nk)) = (
+                big_l >= 2,
+                mem.n.get_mut(big_l - 1),
+                blk.below.get(s * n_below..(s + 1) * n_below),
+            ) {
+                copy(n_top.as_mut_slice(), nk);
+            }
             if let (Some(n_l), Some(nk)) =
                 (mem.n.last_mut(), blk.out.get(s * n_out..(s + 1) * n_out))
             {
