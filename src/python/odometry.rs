@@ -227,16 +227,16 @@ fn rows2(
     n: Option<usize>,
     cols: usize,
 ) -> PyResult<(Vec<f64>, usize)> {
+    let want = n.map_or("n".to_string(), |n| n.to_string());
     let arr: PyReadonlyArray2<'_, f64> = obj.extract().map_err(|_| {
         PyTypeError::new_err(format!(
-            "{name}: expected a float64 numpy array of shape (n, {cols}), got {}",
+            "{name}: expected a float64 numpy array of shape ({want}, {cols}), got {}",
             describe(obj)
         ))
     })?;
     let view = arr.as_array();
     let (r, c) = view.dim();
     if c != cols || n.is_some_and(|n| n != r) {
-        let want = n.map_or("n".to_string(), |n| n.to_string());
         return Err(PyValueError::new_err(format!(
             "{name}: expected shape ({want}, {cols}), got ({r}, {c})"
         )));
@@ -283,23 +283,9 @@ fn sample_from(
 
 /// A (3, 3) float64 array as row-major values.
 fn matrix3(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; 9]> {
-    let arr: PyReadonlyArray2<'_, f64> = obj.extract().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "{name}: expected a float64 numpy array of shape (3, 3), got {}",
-            describe(obj)
-        ))
-    })?;
-    let view = arr.as_array();
-    if view.dim() != (3, 3) {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected shape (3, 3), got {:?}",
-            view.dim()
-        )));
-    }
+    let (v, _) = rows2(name, obj, Some(3), 3)?;
     let mut out = [0.0; 9];
-    for (d, s) in out.iter_mut().zip(view.iter()) {
-        *d = *s;
-    }
+    out.copy_from_slice(&v);
     Ok(out)
 }
 
@@ -419,9 +405,7 @@ impl PyOdometry {
         gate: f64,
     ) -> PyResult<bool> {
         let z = fixed::<3>("z", z)?;
-        let (c, _) = rows2("cov", cov, Some(3), 3)?;
-        let mut cov = [0.0; 9];
-        cov.copy_from_slice(&c);
+        let cov = matrix3("cov", cov)?;
         Ok(self.inner.fuse_body_velocity(&z, &cov, gate)?)
     }
 
