@@ -253,22 +253,12 @@ impl OdometryStep {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::odometry::{DragModel, Odometry, Streams, N};
+    use crate::odometry::{Odometry, Streams, N};
 
+    /// The filter tests' model with the barometer switched as asked and a velocity prior.
     fn model(baro: bool) -> Model {
-        let mut m = Model {
-            drag_k: [0.32, 0.41],
-            thrust_c: 2.6,
-            thrust_kz: -0.25,
-            thrust_kh: 0.017,
-            offsets: [-0.1, 0.05, 0.3],
-            omega_max: 20000.0,
-            omega_ref: 15000.0,
-            drag_model: DragModel::Rotor,
-            use_baro: baro,
-            ..Model::default()
-        };
-        m.noise.wind_rw = 0.01;
+        let mut m = crate::odometry::tests::model();
+        m.use_baro = baro;
         m.noise.velocity_prior = [0.5, 0.5, 0.3];
         m
     }

@@ -7,7 +7,8 @@ use super::run::{rotation, Odometry, Streams};
 use super::{B, BARO, D, GRAVITY, N, P, SC, SD, V, W};
 use crate::error::Error;
 
-fn model() -> Model {
+/// The test model of the filter (the step tests start from it too).
+pub(super) fn model() -> Model {
     let mut m = Model {
         drag_k: [0.32, 0.41],
         thrust_c: 2.6,
