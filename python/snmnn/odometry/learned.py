@@ -87,24 +87,37 @@ def learned_inputs(log: FlightLog, t_grid: np.ndarray, omega_max: float,
     s = native_streams(log)
     t = s["t"]
     assert t is not None and s["rpm"] is not None and s["acc"] is not None and s["quat"] is not None
-    cols = []
+    gyro = getattr(log, "gyro", None)
+    values = _group_values(groups, omega_max, s["rpm"], s["acc"], s["quat"],
+                           None if gyro is None else np.asarray(gyro, dtype=np.float64),
+                           f"{log.meta.get('source', 'log')}: stream 'gyro' is missing; the learned "
+                           "measurement's inputs include it")
+    return np.hstack([_interval_means(t, v, t_grid) for v in values])
+
+
+def _group_values(groups: Sequence[str], omega_max: float, rpm: np.ndarray, acc: np.ndarray, quat: np.ndarray,
+                  gyro: np.ndarray | None, missing_gyro: str) -> list[np.ndarray]:
+    """Each group's (n, width) values per sample, before any interval mean: the one
+    definition of the inputs, for :func:`learned_inputs` and :class:`LearnedStream`.
+
+    Raises:
+        ValueError: ``missing_gyro`` when a group needs the gyro and it is None; an unknown group.
+    """
+    out = []
     for g in groups:
         if g == "rpm":
-            cols.append(_interval_means(t, s["rpm"] / omega_max, t_grid))
+            out.append(rpm / omega_max)
         elif g == "acc":
-            cols.append(_interval_means(t, s["acc"], t_grid))
+            out.append(acc)
         elif g == "gyro":
-            gyro = getattr(log, "gyro", None)
             if gyro is None:
-                raise ValueError(f"{log.meta.get('source', 'log')}: stream 'gyro' is missing; the learned "
-                                 "measurement's inputs include it")
-            cols.append(_interval_means(t, np.asarray(gyro, dtype=np.float64), t_grid))
+                raise ValueError(missing_gyro)
+            out.append(gyro)
         elif g == "gravity":
-            up = rotation_matrices(s["quat"])[:, 2, :]  # row 2 of R = R^T e_z
-            cols.append(_interval_means(t, up, t_grid))
+            out.append(rotation_matrices(quat)[:, 2, :])  # row 2 of R = R^T e_z
         else:
             raise ValueError(f"learned inputs: unknown group {g!r}; known: {sorted(INPUT_GROUPS)}")
-    return np.hstack(cols)
+    return out
 
 
 def body_velocity(res: Any, smooth_s: float) -> np.ndarray:
@@ -314,19 +327,10 @@ class LearnedStream:
         """
         lv = self._lv
         assert lv.x_scaler is not None and lv.y_scaler is not None
-        cols = []
-        for g in lv.groups:
-            if g == "rpm":
-                cols.append(_vector("rpm", rpm, 4) / lv.omega_max)
-            elif g == "acc":
-                cols.append(_vector("acc", acc, 3))
-            elif g == "gyro":
-                if gyro is None:
-                    raise ValueError("push: the learned measurement's inputs include the gyro (gyro, body "
-                                     "FLU rad/s) at every sample")
-                cols.append(_vector("gyro", gyro, 3))
-            else:  # "gravity": row 2 of R, as learned_inputs
-                cols.append(rotation_matrices(_vector("quat", quat, 4)[None, :])[0, 2, :])
+        cols = [v[0] for v in _group_values(
+            lv.groups, lv.omega_max, _vector("rpm", rpm, 4)[None], _vector("acc", acc, 3)[None],
+            _vector("quat", quat, 4)[None], None if gyro is None else _vector("gyro", gyro, 3)[None],
+            "push: the learned measurement's inputs include the gyro (gyro, body FLU rad/s) at every sample")]
         x = np.concatenate(cols)
         if not np.all(np.isfinite(x)):
             bad = [g for g, c in zip(lv.groups, cols) if not np.all(np.isfinite(c))]
