@@ -125,6 +125,23 @@ pub fn ger(w: &mut [f64], alpha: f64, d: &[f64], x: &[f64]) {
     }
 }
 
+/// W = alpha * d x^T: [`ger`] into a zeroed W, bit for bit (each entry
+/// 0.0 + (alpha x_j) d_i, so a product of -0.0 gives +0.0 as there), in one
+/// pass instead of a fill and an update.
+#[inline(always)]
+pub fn outer(w: &mut [f64], alpha: f64, d: &[f64], x: &[f64]) {
+    let rows = d.len();
+    if rows == 0 {
+        return;
+    }
+    for (col, &xj) in w.chunks_exact_mut(rows).zip(x) {
+        let s = alpha * xj;
+        for (wij, &di) in col.iter_mut().zip(d) {
+            *wij = 0.0 + s * di;
+        }
+    }
+}
+
 /// Dot product with four interleaved partial sums (a fixed order).
 #[inline(always)]
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {

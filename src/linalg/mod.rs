@@ -9,5 +9,5 @@
 mod dense;
 mod simd;
 
-pub use dense::{copy, dot, gemv_add, gemv_t, ger, normalize, scale};
+pub use dense::{copy, dot, gemv_add, gemv_t, ger, normalize, outer, scale};
 pub use simd::{avx2_available, avx512f_available};

@@ -72,6 +72,11 @@ pub(crate) fn tanh_inplace(isa: Isa, x: &mut [f64]) {
         // SAFETY: `Isa::Avx512` is only chosen when the CPU runs AVX-512F.
         return unsafe { tanh_inplace_avx512(x) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx2 {
+        // SAFETY: `Isa::Avx2` is only chosen when the CPU runs AVX2.
+        return unsafe { tanh_inplace_avx2(x) };
+    }
     let _ = isa;
     for v in x {
         *v = tanh(*v);
@@ -214,6 +219,130 @@ fn tanh_group_avx512(x: &mut [f64]) {
                 copy(dst, &out);
             }
         }
+    }
+}
+
+/// Vectors of four values whose polynomials [`tanh_inplace_avx2`] evaluates
+/// side by side: 2 x 7 of the 16 registers for p and r, one for the
+/// coefficient.
+#[cfg(target_arch = "x86_64")]
+const GROUP_AVX2: usize = 7;
+
+/// [`tanh_inplace`] in AVX2: [`tanh`]'s operations, in its order, on every
+/// lane, [`GROUP_AVX2`] vectors (28 values) at a time; the last values
+/// through a zero-padded buffer.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn tanh_inplace_avx2(x: &mut [f64]) {
+    const N: usize = 4 * GROUP_AVX2;
+    let mut chunks = x.chunks_exact_mut(N);
+    for chunk in &mut chunks {
+        if let Ok(chunk) = <&mut [f64; N]>::try_from(chunk) {
+            tanh_group_avx2(chunk);
+        }
+    }
+    let tail = chunks.into_remainder();
+    if !tail.is_empty() {
+        let mut buf = [0.0f64; N];
+        copy(&mut buf[..tail.len()], tail);
+        tanh_group_avx2(&mut buf);
+        copy(tail, &buf[..tail.len()]);
+    }
+}
+
+/// [`tanh`] of [`GROUP_AVX2`] vectors of four values, stage by stage across
+/// the vectors, the polynomial in assembly as in [`tanh_group_avx512`] (one
+/// vector at a time its 13 dependent multiply-add steps leave the adders
+/// waiting; the compiler's scheduler puts interleaved chains back one after
+/// the other).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn tanh_group_avx2(x: &mut [f64; 4 * GROUP_AVX2]) {
+    use std::arch::x86_64::{
+        __m256d, _mm256_add_epi64, _mm256_add_pd, _mm256_and_pd, _mm256_andnot_pd,
+        _mm256_blendv_pd, _mm256_castpd_si256, _mm256_castsi256_pd, _mm256_cmp_pd, _mm256_div_pd,
+        _mm256_loadu_pd, _mm256_min_pd, _mm256_mul_pd, _mm256_or_pd, _mm256_set1_epi64x,
+        _mm256_set1_pd, _mm256_setzero_pd, _mm256_slli_epi64, _mm256_storeu_pd, _mm256_sub_epi64,
+        _mm256_sub_pd, _CMP_UNORD_Q,
+    };
+    let c = _mm256_set1_pd;
+    let sign = c(-0.0);
+    let mut v: [__m256d; GROUP_AVX2] = [_mm256_setzero_pd(); GROUP_AVX2];
+    let mut r = v;
+    let mut two_n = v;
+    for g in 0..GROUP_AVX2 {
+        // SAFETY: x holds 4 GROUP_AVX2 values; this reads 4 g .. 4 g + 4.
+        v[g] = unsafe { _mm256_loadu_pd(x.as_ptr().add(4 * g)) };
+        // min(|x|, 20): the second operand (20) where |x| is NaN, as f64::min
+        let z = _mm256_mul_pd(c(2.0), _mm256_min_pd(_mm256_andnot_pd(sign, v[g]), c(20.0)));
+        let shifted = _mm256_add_pd(
+            _mm256_mul_pd(z, c(std::f64::consts::LOG2_E)),
+            c(ROUND_MAGIC),
+        );
+        let k = _mm256_sub_pd(shifted, c(ROUND_MAGIC));
+        let k_bits = _mm256_sub_epi64(
+            _mm256_castpd_si256(shifted),
+            _mm256_set1_epi64x(ROUND_MAGIC.to_bits() as i64),
+        );
+        two_n[g] = _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(
+            k_bits,
+            _mm256_set1_epi64x(1023),
+        )));
+        r[g] = _mm256_sub_pd(
+            _mm256_sub_pd(z, _mm256_mul_pd(k, c(LN2_HI))),
+            _mm256_mul_pd(k, c(LN2_LO)),
+        );
+    }
+    let mut p = [c(TAYLOR[12]); GROUP_AVX2];
+    for &t in TAYLOR[..12].iter().rev() {
+        // SAFETY: register-only arithmetic (vmulpd, vaddpd) on AVX
+        // registers, which this function's target feature provides.
+        unsafe {
+            std::arch::asm!(
+            "vmulpd {p0}, {p0}, {r0}",
+            "vmulpd {p1}, {p1}, {r1}",
+            "vmulpd {p2}, {p2}, {r2}",
+            "vmulpd {p3}, {p3}, {r3}",
+            "vmulpd {p4}, {p4}, {r4}",
+            "vmulpd {p5}, {p5}, {r5}",
+            "vmulpd {p6}, {p6}, {r6}",
+            "vaddpd {p0}, {p0}, {c}",
+            "vaddpd {p1}, {p1}, {c}",
+            "vaddpd {p2}, {p2}, {c}",
+            "vaddpd {p3}, {p3}, {c}",
+            "vaddpd {p4}, {p4}, {c}",
+            "vaddpd {p5}, {p5}, {c}",
+            "vaddpd {p6}, {p6}, {c}",
+            p0 = inout(ymm_reg) p[0],
+            p1 = inout(ymm_reg) p[1],
+            p2 = inout(ymm_reg) p[2],
+            p3 = inout(ymm_reg) p[3],
+            p4 = inout(ymm_reg) p[4],
+            p5 = inout(ymm_reg) p[5],
+            p6 = inout(ymm_reg) p[6],
+            r0 = in(ymm_reg) r[0],
+            r1 = in(ymm_reg) r[1],
+            r2 = in(ymm_reg) r[2],
+            r3 = in(ymm_reg) r[3],
+            r4 = in(ymm_reg) r[4],
+            r5 = in(ymm_reg) r[5],
+            r6 = in(ymm_reg) r[6],
+            c = in(ymm_reg) c(t),
+                options(pure, nomem, nostack),
+            );
+        }
+    }
+    for g in 0..GROUP_AVX2 {
+        let m = _mm256_add_pd(
+            _mm256_mul_pd(two_n[g], _mm256_mul_pd(p[g], r[g])),
+            _mm256_sub_pd(two_n[g], c(1.0)),
+        );
+        let q = _mm256_div_pd(m, _mm256_add_pd(m, c(2.0)));
+        // copysign(q, x): the magnitude bits of q, the sign bit of x
+        let t = _mm256_or_pd(_mm256_andnot_pd(sign, q), _mm256_and_pd(sign, v[g]));
+        let t = _mm256_blendv_pd(t, v[g], _mm256_cmp_pd::<_CMP_UNORD_Q>(v[g], v[g]));
+        // SAFETY: x holds 4 GROUP_AVX2 values; this writes 4 g .. 4 g + 4.
+        unsafe { _mm256_storeu_pd(x.as_mut_ptr().add(4 * g), t) };
     }
 }
 

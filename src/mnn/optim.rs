@@ -438,7 +438,7 @@ impl Mnn {
             }
         }
         for a in &mut self.a {
-            for v in a.iter_mut() {
+            for v in a.as_mut_slice() {
                 *v = v.clamp(0.0, 1.0);
             }
         }
@@ -460,14 +460,17 @@ impl Mnn {
             ) else {
                 continue;
             };
-            gw.fill(0.0);
-            gq.fill(0.0);
-            crate::linalg::ger(gw.as_mut_slice(), 1.0, d.as_slice(), input.as_slice());
-            crate::linalg::ger(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
-            gb.copy_from(d);
+            crate::linalg::outer(gw.as_mut_slice(), 1.0, d.as_slice(), input.as_slice());
+            crate::linalg::outer(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
+            crate::linalg::copy(gb.as_mut_slice(), d.as_slice());
         }
         for ((ga, gm), dm) in g.a.iter_mut().zip(&self.gmem).zip(&st.dmem) {
-            for ((ga, &gm), &dm) in ga.iter_mut().zip(gm.iter()).zip(dm.iter()) {
+            for ((ga, &gm), &dm) in ga
+                .as_mut_slice()
+                .iter_mut()
+                .zip(gm.as_slice())
+                .zip(dm.as_slice())
+            {
                 *ga = gm * dm;
             }
         }
