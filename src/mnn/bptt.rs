@@ -203,9 +203,9 @@ fn copy_state(dst: &mut State, src: &State) {
         .chain(dst.r.iter_mut().zip(&src.r))
         .chain(dst.dmem.iter_mut().zip(&src.dmem))
     {
-        d.copy_from(s);
+        copy(d.as_mut_slice(), s.as_slice());
     }
-    dst.y.copy_from(&src.y);
+    copy(dst.y.as_mut_slice(), src.y.as_slice());
 }
 
 impl Window {
@@ -329,10 +329,16 @@ impl Mnn {
                 .chain(rec.r.iter_mut().zip(&st.r))
                 .chain(rec.dmem.iter_mut().zip(&st.dmem))
             {
-                d.copy_from(s);
+                copy(d.as_mut_slice(), s.as_slice());
             }
             let mut s = 0.0;
-            for ((e, &yv), &t) in rec.e.iter_mut().zip(st.y.iter()).zip(tk) {
+            for ((e, &yv), &t) in rec
+                .e
+                .as_mut_slice()
+                .iter_mut()
+                .zip(st.y.as_slice().iter())
+                .zip(tk)
+            {
                 *e = yv - t;
                 s += *e * *e;
             }
@@ -352,7 +358,7 @@ impl Mnn {
         let om = self.cfg.output_memory;
         let w = 1.0 / len as f64;
         for v in win.cr.iter_mut().chain(win.cp.iter_mut()) {
-            v.fill(0.0);
+            v.as_mut_slice().fill(0.0);
         }
         win.gx.fill(0.0);
         let Window {
@@ -373,7 +379,12 @@ impl Mnn {
             let last = j + 1 == len;
             // output level
             if let (Some(dl), Some(cpl)) = (delta.last_mut(), cp.last()) {
-                for ((d, &e), &c) in dl.iter_mut().zip(rec.e.iter()).zip(cpl.iter()) {
+                for ((d, &e), &c) in dl
+                    .as_mut_slice()
+                    .iter_mut()
+                    .zip(rec.e.as_slice().iter())
+                    .zip(cpl.as_slice().iter())
+                {
                     *d = w * e + c;
                 }
                 for (i, ((&out, &al), &d)) in
@@ -398,16 +409,16 @@ impl Mnn {
                     if om {
                         for ((((g, &d), &c), &cr), (gc, &r)) in grl
                             .iter_mut()
-                            .zip(dl.iter())
-                            .zip(self.c.iter())
-                            .zip(crl.iter())
-                            .zip(gc.iter_mut().zip(r_out.iter()))
+                            .zip(dl.as_slice().iter())
+                            .zip(self.c.as_slice().iter())
+                            .zip(crl.as_slice().iter())
+                            .zip(gc.as_mut_slice().iter_mut().zip(r_out.as_slice().iter()))
                         {
                             *g = c * d + cr;
                             *gc += d * r;
                         }
                     } else {
-                        grl.fill(0.0);
+                        grl.as_mut_slice().fill(0.0);
                     }
                 }
             }
@@ -429,7 +440,7 @@ impl Mnn {
                 ) {
                     crate::linalg::ger(gw.as_mut_slice(), 1.0, d.as_slice(), inp.as_slice());
                     crate::linalg::ger(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
-                    for (g, &dv) in gb.iter_mut().zip(d.iter()) {
+                    for (g, &dv) in gb.as_mut_slice().iter_mut().zip(d.as_slice().iter()) {
                         *g += dv;
                     }
                 }
@@ -439,7 +450,7 @@ impl Mnn {
                     continue;
                 };
                 gemv_t(self.isa, g.as_mut_slice(), layer.q.as_slice(), d.as_slice());
-                for (g, &c) in g.iter_mut().zip(crl.iter()) {
+                for (g, &c) in g.as_mut_slice().iter_mut().zip(crl.as_slice().iter()) {
                     *g += c;
                 }
                 if l >= 2 {
@@ -450,7 +461,12 @@ impl Mnn {
                             layer.w.as_slice(),
                             d.as_slice(),
                         );
-                        for ((dv, &c), &n) in dn.iter_mut().zip(cpl.iter()).zip(inp.iter()) {
+                        for ((dv, &c), &n) in dn
+                            .as_mut_slice()
+                            .iter_mut()
+                            .zip(cpl.as_slice().iter())
+                            .zip(inp.as_slice().iter())
+                        {
                             *dv = (*dv + c) * (1.0 - n * n);
                         }
                     }
@@ -480,10 +496,14 @@ impl Mnn {
             {
                 for ((((ga, &g), &dm), &a), (rc, pc)) in ga
                     .iter_mut()
-                    .zip(g.iter())
-                    .zip(dm.iter())
-                    .zip(a.iter())
-                    .zip(crl.iter_mut().zip(cpl.iter_mut()))
+                    .zip(g.as_slice().iter())
+                    .zip(dm.as_slice().iter())
+                    .zip(a.as_slice().iter())
+                    .zip(
+                        crl.as_mut_slice()
+                            .iter_mut()
+                            .zip(cpl.as_mut_slice().iter_mut()),
+                    )
                 {
                     *ga += g * dm;
                     *rc = (1.0 - a) * g;
