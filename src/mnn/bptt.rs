@@ -408,6 +408,7 @@ impl Mnn {
                     let gc = &mut grad.c;
                     if om {
                         for ((((g, &d), &c), &cr), (gc, &r)) in grl
+                            .as_mut_slice()
                             .iter_mut()
                             .zip(dl.as_slice().iter())
                             .zip(self.c.as_slice().iter())
@@ -495,6 +496,7 @@ impl Mnn {
                 .zip(cr.iter_mut().zip(cp.iter_mut()))
             {
                 for ((((ga, &g), &dm), &a), (rc, pc)) in ga
+                    .as_mut_slice()
                     .iter_mut()
                     .zip(g.as_slice().iter())
                     .zip(dm.as_slice().iter())
