@@ -70,6 +70,7 @@
 
 use nalgebra::DVector;
 
+use super::infer::OutputBlock;
 use super::kernels::{gemv_t, with_isa};
 use super::optim::{Optimizer, ParamSet};
 use super::train::{check_rows, validate_segments};
@@ -193,6 +194,10 @@ pub(crate) struct Window {
     gx: Vec<f64>,
     /// d_i times the adjoint of step j+1, per feedback entry.
     cx: Vec<f64>,
+    /// The outputs of the teacher-forced warm-up (not used).
+    pred: Vec<f64>,
+    /// The output block of the warm-up's blocked steps.
+    blk: OutputBlock,
 }
 
 fn copy_state(dst: &mut State, src: &State) {
@@ -230,6 +235,8 @@ impl Window {
             delta: net.delta.clone(),
             gx: vec![0.0; n_feedback],
             cx: vec![0.0; n_feedback],
+            pred: Vec::new(),
+            blk: OutputBlock::new(net),
         }
     }
 }
@@ -521,18 +528,24 @@ impl Mnn {
         with_isa!(self.isa, self.window_backward_impl(win, len, fb))
     }
 
-    /// Advances `win.shadow` teacher-forced over rows `start..start + n`.
+    /// Advances `win.shadow` teacher-forced over rows `start..start + n`
+    /// (in [`Mnn::predict_in`]'s blocks: the same bits as one
+    /// [`Mnn::forward`] after another) and leaves the network's state and
+    /// input there.
     fn advance_shadow(&mut self, win: &mut Window, x: &[f64], start: usize, n: usize) {
-        let n_in = self.cfg.n_inputs;
+        let (n_in, n_out) = (self.cfg.n_inputs, self.cfg.n_outputs);
+        let Some(xs) = x.get(start * n_in..(start + n) * n_in) else {
+            return;
+        };
+        win.pred.resize(n * n_out, 0.0);
+        let Window {
+            shadow, pred, blk, ..
+        } = win;
+        self.advance_in(shadow, xs, n, pred, blk);
         copy_state(&mut self.state, &win.shadow);
-        for k in start..start + n {
-            let Some(xk) = x.get(k * n_in..(k + 1) * n_in) else {
-                break;
-            };
-            self.x.copy_from_slice(xk);
-            self.forward_fast();
+        if let Some(last) = xs.get((n - 1) * n_in..) {
+            copy(self.x.as_mut_slice(), last);
         }
-        copy_state(&mut win.shadow, &self.state);
     }
 
     /// One epoch of multi-step training by truncated backpropagation

@@ -193,13 +193,27 @@ fn forward_parts(
 
 /// The inputs of the output layer for [`STEPS`] steps and its results
 /// (row-major, one step a row), for [`Mnn::predict_in`]'s blocks of steps.
-struct OutputBlock {
+#[derive(Debug, Clone)]
+pub(crate) struct OutputBlock {
     /// n^{L-1}_k of each step.
     below: Vec<f64>,
     /// r^{L-1}_k of each step.
     memory: Vec<f64>,
     /// n^L_k of each step.
     out: Vec<f64>,
+}
+
+impl OutputBlock {
+    /// A block for `net`'s output layer.
+    pub(crate) fn new(net: &Mnn) -> Self {
+        let n_below = net.layers.last().map_or(0, |l| l.w.ncols());
+        let n_out = net.cfg.n_outputs;
+        OutputBlock {
+            below: vec![0.0; STEPS * n_below],
+            memory: vec![0.0; STEPS * n_below],
+            out: vec![0.0; STEPS * n_out],
+        }
+    }
 }
 
 impl Mnn {
@@ -385,18 +399,32 @@ impl Mnn {
         validate_segments(segments, rows)?;
         self.check_memory(mem)?;
         let mut out = vec![0.0; rows * n_out];
-        let n_below = self.layers.last().map_or(0, |l| l.w.ncols());
-        let mut blk = OutputBlock {
-            below: vec![0.0; STEPS * n_below],
-            memory: vec![0.0; STEPS * n_below],
-            out: vec![0.0; STEPS * n_out],
-        };
+        let mut blk = OutputBlock::new(self);
         // the whole loop in one build, so the step inlines into it
         with_isa!(
             self.isa,
-            self.predict_loop(mem, x, segments, &mut out, &mut blk)
+            self.predict_loop(mem, x, segments, &mut out, &mut blk, true)
         );
         Ok(out)
+    }
+
+    /// Teacher-forced steps over row-major `x` (rows x N_0) continuing from
+    /// the memory `mem` (not reset), their outputs into `out` (rows x N_L):
+    /// [`Mnn::predict_in`]'s blocked loop, the same bits as stepping row by
+    /// row from `mem` (multi-step training's teacher-forced warm-up). The
+    /// caller checks the shapes.
+    pub(crate) fn advance_in(
+        &self,
+        mem: &mut State,
+        x: &[f64],
+        rows: usize,
+        out: &mut [f64],
+        blk: &mut OutputBlock,
+    ) {
+        with_isa!(
+            self.isa,
+            self.predict_loop(mem, x, &[rows], out, blk, false)
+        );
     }
 
     /// The loop of [`Mnn::predict_in`] (arguments checked there): each
@@ -412,6 +440,7 @@ impl Mnn {
         segments: &[usize],
         out: &mut [f64],
         blk: &mut OutputBlock,
+        reset: bool,
     ) {
         let (n_in, n_out) = (self.cfg.n_inputs, self.cfg.n_outputs);
         let big_l = self.layers.len();
@@ -421,7 +450,11 @@ impl Mnn {
         let n_below = layer.w.ncols();
         let mut k = 0;
         for &len in segments {
-            mem.clear();
+            // (without `reset`, the first step reads its previous input,
+            // top level and output from `mem`, as it does at a segment start)
+            if reset {
+                mem.clear();
+            }
             let first = k;
             let mut left = len;
             let mut last = 0;
