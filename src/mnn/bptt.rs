@@ -71,7 +71,7 @@
 use nalgebra::DVector;
 
 use super::infer::OutputBlock;
-use super::kernels::{gemv_t, with_isa};
+use super::kernels::{gemv_t, ger, with_isa};
 use super::optim::{Optimizer, ParamSet};
 use super::train::{check_rows, validate_segments};
 use super::{Mnn, State};
@@ -446,8 +446,20 @@ impl Mnn {
                     grad.q.get_mut(l - 1),
                     grad.b.get_mut(l - 1),
                 ) {
-                    crate::linalg::ger(gw.as_mut_slice(), 1.0, d.as_slice(), inp.as_slice());
-                    crate::linalg::ger(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
+                    ger::<false>(
+                        self.isa,
+                        gw.as_mut_slice(),
+                        1.0,
+                        d.as_slice(),
+                        inp.as_slice(),
+                    );
+                    ger::<false>(
+                        self.isa,
+                        gq.as_mut_slice(),
+                        1.0,
+                        d.as_slice(),
+                        mem.as_slice(),
+                    );
                     for (g, &dv) in gb.as_mut_slice().iter_mut().zip(d.as_slice().iter()) {
                         *g += dv;
                     }

@@ -487,6 +487,81 @@ fn gemv_t_avx2(y: &mut [f64], w: &[f64], x: &[f64]) {
     }
 }
 
+/// W += alpha d x^T ([`linalg::ger`]), or with `ASSIGN` W = alpha d x^T
+/// ([`linalg::outer`]), bit for bit. With `isa` AVX2 a three-row W (an
+/// output layer), which is contiguous three values a column, runs four
+/// columns (twelve values, three vectors) at a time: alpha x_j for four
+/// columns in one vector, spread to the rows by permutes.
+#[inline(always)]
+pub(crate) fn ger<const ASSIGN: bool>(isa: Isa, w: &mut [f64], alpha: f64, d: &[f64], x: &[f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if isa.avx2() {
+        if let Ok(d3) = <&[f64; 3]>::try_from(d) {
+            // SAFETY: `isa.avx2()` only when the CPU runs AVX2.
+            return unsafe { ger3_avx2::<ASSIGN>(w, alpha, d3, x) };
+        }
+    }
+    let _ = isa;
+    if ASSIGN {
+        linalg::outer(w, alpha, d, x)
+    } else {
+        linalg::ger(w, alpha, d, x)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn ger3_avx2<const ASSIGN: bool>(w: &mut [f64], alpha: f64, d: &[f64; 3], x: &[f64]) {
+    use std::arch::x86_64::{
+        _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_permute4x64_pd, _mm256_set1_pd,
+        _mm256_setr_pd, _mm256_setzero_pd, _mm256_storeu_pd,
+    };
+    let cols = x.len().min(w.len() / 3);
+    let [d0, d1, d2] = *d;
+    // the rows of twelve values: d0 d1 d2 d0 | d1 d2 d0 d1 | d2 d0 d1 d2
+    let dv = [
+        _mm256_setr_pd(d0, d1, d2, d0),
+        _mm256_setr_pd(d1, d2, d0, d1),
+        _mm256_setr_pd(d2, d0, d1, d2),
+    ];
+    let av = _mm256_set1_pd(alpha);
+    let mut j = 0;
+    while j + 4 <= cols {
+        // SAFETY: columns j .. j + 4 of x, and values 3 j .. 3 j + 12 of w
+        // (j + 4 <= cols <= w.len() / 3).
+        unsafe {
+            // alpha x_j (as the scalar code: the product, then by each d_i)
+            let s = _mm256_mul_pd(av, _mm256_loadu_pd(x.as_ptr().add(j)));
+            // s0 s0 s0 s1 | s1 s1 s2 s2 | s2 s3 s3 s3
+            let sv = [
+                _mm256_permute4x64_pd::<0x40>(s),
+                _mm256_permute4x64_pd::<0xA5>(s),
+                _mm256_permute4x64_pd::<0xFE>(s),
+            ];
+            for (k, (sk, dk)) in sv.iter().zip(&dv).enumerate() {
+                let p = w.as_mut_ptr().add(3 * j + 4 * k);
+                let base = if ASSIGN {
+                    _mm256_setzero_pd()
+                } else {
+                    _mm256_loadu_pd(p)
+                };
+                _mm256_storeu_pd(p, _mm256_add_pd(base, _mm256_mul_pd(*sk, *dk)));
+            }
+        }
+        j += 4;
+    }
+    for (col, &xj) in w.chunks_exact_mut(3).zip(x).take(cols).skip(j) {
+        let s = alpha * xj;
+        for (wij, &di) in col.iter_mut().zip(d) {
+            if ASSIGN {
+                *wij = 0.0 + s * di;
+            } else {
+                *wij += s * di;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -533,6 +608,50 @@ mod tests {
                 linalg::gemv_add(&mut want, &w, &x);
                 with_isa!(isa, affine(isa, &mut got, None, &w, &x, None));
                 assert_eq!(bits(&got), bits(&want), "gemv {r}x{c} {isa:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn ger_matches_linalg_bit_for_bit() {
+        // three rows through whole blocks of four columns and every tail,
+        // other row counts through the portable code; zeros of both signs
+        let mut rng = crate::rng::Rng::new(12);
+        for &(r, c) in &[
+            (3, 100),
+            (3, 0),
+            (3, 1),
+            (3, 3),
+            (3, 4),
+            (3, 5),
+            (3, 7),
+            (2, 9),
+            (4, 6),
+            (100, 11),
+        ] {
+            let w0: Vec<f64> = (0..r * c)
+                .map(|i| if i % 5 == 0 { -0.0 } else { rng.normal() })
+                .collect();
+            let mut d: Vec<f64> = (0..r).map(|_| rng.normal()).collect();
+            let x: Vec<f64> = (0..c)
+                .map(|i| if i % 3 == 1 { -0.0 } else { rng.normal() })
+                .collect();
+            if let Some(d0) = d.first_mut() {
+                *d0 = 0.0;
+            }
+            for isa in Isa::available() {
+                for alpha in [-1e-3, 1.0] {
+                    let mut want = w0.clone();
+                    linalg::ger(&mut want, alpha, &d, &x);
+                    let mut got = w0.clone();
+                    with_isa!(isa, ger::<false>(isa, &mut got, alpha, &d, &x));
+                    assert_eq!(bits(&got), bits(&want), "ger {r}x{c} {isa:?}");
+                    let mut want = vec![0.0; r * c];
+                    linalg::ger(&mut want, alpha, &d, &x);
+                    let mut got = vec![f64::NAN; r * c];
+                    with_isa!(isa, ger::<true>(isa, &mut got, alpha, &d, &x));
+                    assert_eq!(bits(&got), bits(&want), "outer {r}x{c} {isa:?}");
+                }
             }
         }
     }

@@ -17,7 +17,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::kernels::with_isa;
+use super::kernels::{ger, with_isa};
 use super::Mnn;
 use crate::error::{check_finite, Error, Result};
 
@@ -450,6 +450,7 @@ impl Mnn {
     #[inline(always)]
     pub(crate) fn one_step_gradient(&self, g: &mut ParamSet) {
         let st = &self.state;
+        let isa = self.isa.training();
         for (l, d) in self.delta.iter().enumerate() {
             let (Some(gw), Some(gq), Some(gb), Some(input), Some(mem)) = (
                 g.w.get_mut(l),
@@ -460,8 +461,8 @@ impl Mnn {
             ) else {
                 continue;
             };
-            crate::linalg::outer(gw.as_mut_slice(), 1.0, d.as_slice(), input.as_slice());
-            crate::linalg::outer(gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
+            ger::<true>(isa, gw.as_mut_slice(), 1.0, d.as_slice(), input.as_slice());
+            ger::<true>(isa, gq.as_mut_slice(), 1.0, d.as_slice(), mem.as_slice());
             crate::linalg::copy(gb.as_mut_slice(), d.as_slice());
         }
         for ((ga, gm), dm) in g.a.iter_mut().zip(&self.gmem).zip(&st.dmem) {

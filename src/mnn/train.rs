@@ -15,7 +15,7 @@
 //! coefficients a with `lr_memory` and are clipped to [0, 1]; then W and Q are
 //! projected onto the spectral-norm constraint.
 
-use super::kernels::{gemv_t, with_isa};
+use super::kernels::{gemv_t, ger, with_isa};
 use super::{Mnn, Optimizer, ParamSet};
 use crate::error::{check_finite, Error, Result};
 
@@ -122,6 +122,7 @@ impl Mnn {
     #[inline(always)]
     pub(crate) fn update_plain(&mut self, lr: f64, lr_memory: f64) {
         let st = &self.state;
+        let isa = self.isa.training();
         for (l, (layer, d)) in self
             .layers
             .as_mut_slice()
@@ -132,8 +133,20 @@ impl Mnn {
             let (Some(input), Some(mem)) = (st.n.get(l), st.r.get(l)) else {
                 continue;
             };
-            crate::linalg::ger(layer.w.as_mut_slice(), -lr, d.as_slice(), input.as_slice());
-            crate::linalg::ger(layer.q.as_mut_slice(), -lr, d.as_slice(), mem.as_slice());
+            ger::<false>(
+                isa,
+                layer.w.as_mut_slice(),
+                -lr,
+                d.as_slice(),
+                input.as_slice(),
+            );
+            ger::<false>(
+                isa,
+                layer.q.as_mut_slice(),
+                -lr,
+                d.as_slice(),
+                mem.as_slice(),
+            );
             for (b, &di) in layer.b.as_mut_slice().iter_mut().zip(d.as_slice()) {
                 *b -= lr * di;
             }
