@@ -195,9 +195,74 @@ def test_a_bad_first_sample_is_named_at_its_push(sim_est) -> None:
     with pytest.raises(ValueError, match=r"vel.*\(3,\)"):
         s.push(0.02, [1.0, 0, 0, 0], [1e4] * 4, [0.0, 0.0, 0.0], True, vel=[1.0], acc=[0, 0, 9.8])
     assert s.state is None
-    # the sample kept for the start is the last one pushed: the chain starts from it
+    # a refused push keeps nothing: the chain starts from the last sample accepted
     assert s.push(0.04, [1.0, 0, 0, 0], [1e4] * 4, [0.0, 0.0, 0.0], True, acc=[0, 0, 9.8]) is not None
     assert s.state is not None
+
+
+@pytest.fixture(scope="module")
+def learned_est() -> OdometryEstimator:
+    est = OdometryEstimator(rate_hz=RATE, learned=True, gamma=1.0, hidden=[8], seed=0)
+    est.fit([simulate("random", 20.0, seed=61), simulate("circle", 12.0, seed=62)], epochs=1,
+            progress=False)
+    return est
+
+
+def _push(s: OdometryStream, lg: snmnn.FlightLog, k: int, trusted: bool, prev: Any, **bad: Any) -> Any:
+    kw: dict[str, Any] = {"t": lg.t[k], "quat": lg.quat[k], "rpm": lg.rpm[k], "prev_pos": prev,
+                          "trusted": trusted, "acc": lg.acc[k], "gyro": lg.gyro[k]}
+    return s.push(**{**kw, **bad})
+
+
+@pytest.mark.parametrize("bad,match", [
+    ({"t": None}, "after the last sample"),  # None: the previous sample's time
+    ({"rpm": np.array([1e4, -1.0, 1e4, 1e4])}, "negative rotor speed"),
+    ({"quat": np.array([0.5, 0.0, 0.0, 0.0])}, "unit quaternion"),
+    ({"gyro": None}, "gyro"),
+])
+@pytest.mark.parametrize("when", ["start", "running"])
+def test_a_refused_push_leaves_the_learned_network_as_it_was(learned_est, sim_flight, bad, match,
+                                                             when) -> None:
+    """A push the filter refuses does not step the learned measurement's network (nor start the
+    filter): the stream goes on bit for bit as one that never saw it."""
+    lg = sim_flight
+    s, ref = learned_est.stream(), learned_est.stream()
+    n_trusted = 1 if when == "start" else 30
+    outs: dict[str, list[Any]] = {"s": [], "ref": []}
+    for name, st in (("s", s), ("ref", ref)):
+        outs[name].append(_push(st, lg, 0, False, None))
+        for k in range(1, n_trusted):
+            outs[name].append(_push(st, lg, k, True, lg.pos[k - 1]))
+    k = n_trusted
+    bad = {key: (lg.t[k - 1] if key == "t" and v is None else v) for key, v in bad.items()}
+    with pytest.raises(ValueError, match=match):
+        _push(s, lg, k, True, lg.pos[k - 1], **bad)
+    assert (s.state is None) == (when == "start")
+    for name, st in (("s", s), ("ref", ref)):
+        own = None
+        for j in range(k, k + 200):
+            trusted = j < k + 20
+            own = _push(st, lg, j, trusted, lg.pos[j - 1] if trusted else own)
+            outs[name].append(own)
+    np.testing.assert_array_equal(np.array(outs["s"][1:], dtype=float), np.array(outs["ref"][1:], dtype=float))
+
+
+def test_the_learned_measurement_moves_the_stream(learned_est, sim_flight) -> None:
+    """(What the test above compares would not tell a stepped network apart if the measurement
+    did not move the track.) A network stepped on one extra sample gives another track."""
+    lg = sim_flight
+    s, ref = learned_est.stream(), learned_est.stream()
+    assert s._learned is not None
+    s._learned.push(lg.acc[0], lg.quat[0], lg.rpm[0], lg.gyro[0])  # one sample ahead
+    tracks = []
+    for st in (s, ref):
+        _push(st, lg, 0, False, None)
+        own = None
+        for j in range(1, 200):
+            trusted = j < 20
+            own = _push(st, lg, j, trusted, lg.pos[j - 1] if trusted else own)
+        tracks.append(own)
+    assert not np.array_equal(tracks[0], tracks[1])
 
 
 def test_core_step_checks_its_arguments(sim_est) -> None:

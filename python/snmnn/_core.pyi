@@ -257,6 +257,16 @@ class OdometryStep:
     @property
     def time(self) -> float: ...
     def state(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+    def check(
+        self,
+        t: float,
+        acc: npt.ArrayLike,
+        quat: npt.ArrayLike,
+        rpm: npt.ArrayLike,
+        baro: float | None = None,
+        fix: npt.ArrayLike | None = None,
+        fix_std: float = 0.01,
+    ) -> None: ...
     def step(
         self,
         t: float,

@@ -204,6 +204,42 @@ impl OdometryStep {
         fix: Option<(&[f64; 3], f64)>,
         body: Option<&BodyVelocity>,
     ) -> Result<()> {
+        self.check(s, fix, body)?;
+        if let Some((z, std)) = fix {
+            self.fuse_position(z, std)?;
+        }
+        propagate_held(&mut self.filter, s.t - self.time, &self.acc, &self.rot)?;
+        self.time = s.t;
+        self.acc = s.acc;
+        self.rot = s.rot;
+        self.fuse(s)?;
+        if let Some(b) = body {
+            // the attitude at a native sample's time, as Odometry::attitude interpolates it
+            let rot = attitude_between(&s.quat, &s.quat, 0.0);
+            fuse_body(
+                &mut self.filter,
+                &b.z,
+                &b.cov,
+                &rot,
+                b.gate,
+                &mut self.rejected,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// The argument checks of [`OdometryStep::step`], without stepping: a
+    /// caller that must not start other work (a network's step) on a sample
+    /// the filter would refuse checks it first.
+    ///
+    /// # Errors
+    /// As [`OdometryStep::step`]'s argument errors.
+    pub fn check(
+        &self,
+        s: &Sample,
+        fix: Option<(&[f64; 3], f64)>,
+        body: Option<&BodyVelocity>,
+    ) -> Result<()> {
         if s.t <= self.time {
             // finite: checked by Sample::new
             return Err(Error::invalid(
@@ -225,26 +261,6 @@ impl OdometryStep {
         }
         if let Some(b) = body {
             check_body(&b.z, &b.cov, b.gate)?;
-        }
-        if let Some((z, std)) = fix {
-            self.fuse_position(z, std)?;
-        }
-        propagate_held(&mut self.filter, s.t - self.time, &self.acc, &self.rot)?;
-        self.time = s.t;
-        self.acc = s.acc;
-        self.rot = s.rot;
-        self.fuse(s)?;
-        if let Some(b) = body {
-            // the attitude at a native sample's time, as Odometry::attitude interpolates it
-            let rot = attitude_between(&s.quat, &s.quat, 0.0);
-            fuse_body(
-                &mut self.filter,
-                &b.z,
-                &b.cov,
-                &rot,
-                b.gate,
-                &mut self.rejected,
-            )?;
         }
         Ok(())
     }

@@ -614,6 +614,31 @@ impl PyOdometryStep {
     ///         sample, `fix_std` or `body_gate` not positive, `body` without
     ///         `body_cov` (the state is left as it was). TypeError: an
     ///         argument that is not an array of numbers.
+    /// Checks a sample's arguments as `step` does (without the body
+    /// velocity) and changes nothing: for a caller that must not start other
+    /// work on a sample `step` would refuse.
+    ///
+    /// Raises:
+    ///     ValueError, TypeError: as `step`.
+    #[pyo3(signature = (t, acc, quat, rpm, baro=None, fix=None, fix_std=0.01))]
+    #[allow(clippy::too_many_arguments)]
+    fn check(
+        &self,
+        t: f64,
+        acc: &Bound<'_, PyAny>,
+        quat: &Bound<'_, PyAny>,
+        rpm: &Bound<'_, PyAny>,
+        baro: Option<f64>,
+        fix: Option<&Bound<'_, PyAny>>,
+        fix_std: f64,
+    ) -> PyResult<()> {
+        let s = sample_from(t, acc, quat, rpm, baro)?;
+        let fix = fix.map(|f| vector::<3>("fix", f)).transpose()?;
+        Ok(self
+            .inner
+            .check(&s, fix.as_ref().map(|z| (z, fix_std)), None)?)
+    }
+
     #[pyo3(signature = (t, acc, quat, rpm, baro=None, fix=None, fix_std=0.01, body=None, body_cov=None, body_gate=f64::INFINITY))]
     #[allow(clippy::too_many_arguments)]
     fn step<'py>(

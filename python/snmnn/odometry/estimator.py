@@ -167,8 +167,10 @@ class OdometryStream(Stream):
     With the learned measurement, its network
     (:class:`snmnn.odometry.learned.LearnedStream`) sees every pushed sample and
     its body velocity is fused at each sample after the filter's first, after
-    that sample's dynamics, as offline. A push that raises leaves the filter as
-    it was (the network may have seen the sample: restart the chain).
+    that sample's dynamics, as offline. A push that raises on its arguments
+    changes nothing: the filter, the held sample and the network's memory are
+    as they were (a numerical failure inside the filter leaves it unusable:
+    restart the chain).
     """
 
     def __init__(self, estimator: OdometryEstimator) -> None:
@@ -226,18 +228,31 @@ class OdometryStream(Stream):
             raise ValueError(f"push: baro must be a finite altitude in metres, got {baro!r}")
         if not self._running:  # kept for the start: checked now (the core checks the rest)
             acc, quat, rpm = _vector("acc", acc, 3), _vector("quat", quat, 4), _vector("rpm", rpm, 4)
-        # the network sees every sample, the first of a chain included (its memory does offline)
-        z = None if self._learned is None else self._learned.push(acc, quat, rpm, gyro)
-        prev, self._prev = self._prev, (float(t), acc, quat, rpm, b)
-        if prev is None:
-            return None
-        fix = None
-        if not self._running:
+        prev, fix, start = self._prev, None, None
+        if prev is not None and not self._running:
             if not trusted or prev_pos is None:
                 raise ValueError("push: the odometry filter starts from a trusted position")
-            self._start(prev, _vector("prev_pos", prev_pos, 3), vel)
-        elif trusted and prev_pos is not None and np.asarray(prev_pos).tolist() != self._last:
+            start = _vector("prev_pos", prev_pos, 3)
+        elif prev is not None and trusted and prev_pos is not None and np.asarray(prev_pos).tolist() != self._last:
             fix = prev_pos  # not the stream's own last output (np.array_equal, cheaper)
+        kept = (self._running, self._baro_offset, self._last)
+        try:
+            if start is not None and prev is not None:  # the filter starts at the held sample
+                self._start(prev, start, vel)
+                assert self._core is not None
+                self._core.check(float(t), acc, quat, rpm, b, None, self._fix_std)
+            elif self._learned is not None and self._running and self._core is not None:
+                # what the core step would refuse is refused before the network steps
+                self._core.check(float(t), acc, quat, rpm, b, fix, self._fix_std)
+            # the network sees every sample, the first of a chain included (its memory does
+            # offline); it checks its inputs before it steps
+            z = None if self._learned is None else self._learned.push(acc, quat, rpm, gyro)
+        except (ValueError, TypeError):
+            self._running, self._baro_offset, self._last = kept  # a start is undone
+            raise
+        self._prev = (float(t), acc, quat, rpm, b)
+        if prev is None:
+            return None
         assert self._core is not None
         if b is not None:
             b = b - self._baro_offset if self._baro_offset is not None else None
