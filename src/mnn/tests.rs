@@ -1,4 +1,4 @@
-use super::kernels::Isa;
+use super::kernels::{with_isa, Isa};
 use super::*;
 use approx::assert_relative_eq;
 
@@ -499,4 +499,105 @@ fn predict_in_blocks_of_steps_is_stepping_row_by_row() {
             assert_eq!(mem, stepped, "{what}");
         }
     }
+}
+
+#[test]
+#[ignore]
+fn time_parts_of_a_training_step() {
+    // cargo test --release --lib time_parts -- --ignored --nocapture
+    let mut c = cfg(vec![100], Some(1.0), NormMode::Exact, true);
+    c.n_inputs = 11;
+    let mut net = Mnn::new(c).unwrap();
+    let (x, y) = toy_data(2000, 11, 3, 5);
+    let n = 2000;
+    let time = |f: &mut dyn FnMut()| {
+        let mut best = f64::INFINITY;
+        for _ in 0..20 {
+            let t0 = std::time::Instant::now();
+            f();
+            best = best.min(t0.elapsed().as_secs_f64() / n as f64 * 1e6);
+        }
+        best
+    };
+    let isa = net.isa;
+    let mut k = 0;
+    let f = time(&mut || {
+        for i in 0..n {
+            net.x.copy_from_slice(&x[i * 11..(i + 1) * 11]);
+            with_isa!(isa, net.forward());
+        }
+    });
+    let b = time(&mut || {
+        for i in 0..n {
+            k += with_isa!(isa, net.backward(&y[i * 3..(i + 1) * 3])) as usize;
+        }
+    });
+    let u = time(&mut || {
+        for _ in 0..n {
+            with_isa!(isa, net.update_plain(0.0, 0.0));
+        }
+    });
+    let s = time(&mut || {
+        for _ in 0..n {
+            with_isa!(isa, net.normalise(1));
+        }
+    });
+    let tisa = isa.training();
+    let sv = time(&mut || {
+        for _ in 0..n {
+            with_isa!(isa, for l in net.layers.iter_mut() {
+                l.pi_w.step_v(tisa, &l.w);
+                l.pi_q.step_v(tisa, &l.q);
+            });
+        }
+    });
+    let nv = time(&mut || {
+        for _ in 0..n {
+            with_isa!(isa, for l in net.layers.iter_mut() {
+                l.pi_w.step_norm_v();
+                l.pi_q.step_norm_v();
+            });
+        }
+    });
+    let su = time(&mut || {
+        for _ in 0..n {
+            with_isa!(isa, for l in net.layers.iter_mut() {
+                l.pi_w.step_u(tisa, &l.w);
+                l.pi_q.step_u(tisa, &l.q);
+            });
+        }
+    });
+    let su1 = time(&mut || {
+        for _ in 0..n {
+            with_isa!(isa, for l in net.layers.iter_mut().skip(1) {
+                l.pi_w.step_u(tisa, &l.w);
+                l.pi_q.step_u(tisa, &l.q);
+            });
+        }
+    });
+    let nu = time(&mut || {
+        for _ in 0..n {
+            with_isa!(isa, for l in net.layers.iter_mut() {
+                l.pi_w.step_norm_u();
+                l.pi_q.step_norm_u();
+            });
+        }
+    });
+    let rs = time(&mut || {
+        for _ in 0..n {
+            with_isa!(isa, for l in net.layers.iter_mut() {
+                let (sw, sq) = (l.pi_w.sigma(), l.pi_q.sigma());
+                spectral::rescale(&mut l.w, sw, sw, NormMode::Exact);
+                spectral::rescale(&mut l.q, sq, sq, NormMode::Exact);
+            });
+        }
+    });
+    println!("step_v {sv:.3} norm_v {nv:.3} step_u {su:.3} (output layer {su1:.3}) norm_u {nu:.3} sigma+rescale {rs:.3}");
+    let all = time(&mut || {
+        for i in 0..n {
+            net.x.copy_from_slice(&x[i * 11..(i + 1) * 11]);
+            net.train_sample(&y[i * 3..(i + 1) * 3], 1e-5, 1e-5);
+        }
+    });
+    println!("forward {f:.3} backward {b:.3} update {u:.3} normalise {s:.3} us; sum {:.3}, train_sample {all:.3} ({k})", f + b + u + s);
 }
