@@ -97,6 +97,24 @@ impl PowerIteration {
         linalg::copy(self.u.as_mut_slice(), self.wv.as_slice());
     }
 
+    /// Quarter 3 of two power iterations at once (`a` of `w_a`, `b` of
+    /// `w_b`), their products side by side ([`kernels::affine_pair`]): the
+    /// same results as [`PowerIteration::step_u`] of each.
+    #[inline(always)]
+    pub(crate) fn step_u_pair(
+        isa: kernels::Isa,
+        (a, w_a): (&mut Self, &DMatrix<f64>),
+        (b, w_b): (&mut Self, &DMatrix<f64>),
+    ) {
+        kernels::affine_pair(
+            isa,
+            (a.wv.as_mut_slice(), w_a.as_slice(), a.v.as_slice()),
+            (b.wv.as_mut_slice(), w_b.as_slice(), b.v.as_slice()),
+        );
+        linalg::copy(a.u.as_mut_slice(), a.wv.as_slice());
+        linalg::copy(b.u.as_mut_slice(), b.wv.as_slice());
+    }
+
     /// Quarter 4: u normalised.
     #[inline(always)]
     pub(crate) fn step_norm_u(&mut self) {

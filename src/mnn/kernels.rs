@@ -426,16 +426,92 @@ unsafe fn affine_small_avx2<const S: usize>(
     }
 }
 
+/// `out_a` = W_a x_a and `out_b` = W_b x_b ([`affine`] without `init` or
+/// Q), bit for bit. Two to four rows each, the same shapes and `isa` AVX2:
+/// the two products side by side, each row's additions a chain whose order
+/// the bits fix, so that two chains keep the adders busy where one leaves
+/// them waiting (the power iterations of an output layer's W and Q).
+/// Otherwise one after the other.
+#[inline(always)]
+pub(crate) fn affine_pair(
+    isa: Isa,
+    (out_a, w_a, x_a): (&mut [f64], &[f64], &[f64]),
+    (out_b, w_b, x_b): (&mut [f64], &[f64], &[f64]),
+) {
+    let rows = out_a.len();
+    #[cfg(target_arch = "x86_64")]
+    if isa.avx2()
+        && (2..=4).contains(&rows)
+        && out_b.len() == rows
+        && x_b.len() == x_a.len()
+        && w_a.len() >= rows * x_a.len()
+        && w_b.len() >= rows * x_b.len()
+    {
+        // SAFETY: AVX2 was detected (`isa.avx2()`); lengths checked above.
+        return unsafe { affine_pair_avx2(out_a, w_a, x_a, out_b, w_b, x_b) };
+    }
+    affine(isa, out_a, None, w_a, x_a, None);
+    affine(isa, out_b, None, w_b, x_b, None);
+}
+
+/// [`affine_pair`] in AVX2: each product's rows in one vector, summed over
+/// the columns in order as [`linalg::gemv_add`]. The caller checks the
+/// lengths.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn affine_pair_avx2(
+    out_a: &mut [f64],
+    w_a: &[f64],
+    x_a: &[f64],
+    out_b: &mut [f64],
+    w_b: &[f64],
+    x_b: &[f64],
+) {
+    use std::arch::x86_64::{
+        _mm256_add_pd, _mm256_maskload_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setzero_pd,
+        _mm256_storeu_pd,
+    };
+    let rows = out_a.len();
+    let mask = row_mask(rows);
+    let (mut acc_a, mut acc_b) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+    for (j, (&xa, &xb)) in x_a.iter().zip(x_b).enumerate() {
+        // SAFETY: masked to `rows` lanes of column j, within the first
+        // rows * cols values of W_a and W_b (the caller's check).
+        unsafe {
+            let ca = _mm256_maskload_pd(w_a.as_ptr().add(j * rows), mask);
+            let cb = _mm256_maskload_pd(w_b.as_ptr().add(j * rows), mask);
+            acc_a = _mm256_add_pd(acc_a, _mm256_mul_pd(ca, _mm256_set1_pd(xa)));
+            acc_b = _mm256_add_pd(acc_b, _mm256_mul_pd(cb, _mm256_set1_pd(xb)));
+        }
+    }
+    for (o, a) in [(out_a, acc_a), (out_b, acc_b)] {
+        let mut lanes = [0.0f64; 4];
+        // SAFETY: `lanes` holds four f64.
+        unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), a) };
+        linalg::copy(o, &lanes);
+    }
+}
+
 /// y = W^T x, with W (rows x cols) column-major, y (cols), x (rows): the
-/// results of [`linalg::gemv_t`] bit for bit, four columns at a time in
-/// AVX2 code when `isa` allows (each column's four partial sums in one
-/// vector, as [`linalg::dot`] keeps them; x loaded once for four columns).
+/// results of [`linalg::gemv_t`] bit for bit. With `isa` AVX2: for more
+/// than four rows, up to twelve columns at a time, each column's four
+/// partial sums in one vector as [`linalg::dot`] keeps them (x loaded once
+/// for all of them); for three rows (an output layer, three contiguous
+/// values a column), four columns at a time, their products spread to one
+/// vector per row by blends and permutes and summed in row order.
 #[inline(always)]
 pub(crate) fn gemv_t(isa: Isa, y: &mut [f64], w: &[f64], x: &[f64]) {
     #[cfg(target_arch = "x86_64")]
     if isa.avx2() && x.len() > 4 {
         // SAFETY: `isa.avx2()` only when the CPU runs AVX2.
         return unsafe { gemv_t_avx2(y, w, x) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if isa.avx2() {
+        if let Ok(x3) = <&[f64; 3]>::try_from(x) {
+            // SAFETY: as above.
+            return unsafe { gemv_t3_avx2(y, w, x3) };
+        }
     }
     let _ = isa;
     linalg::gemv_t(y, w, x)
@@ -444,46 +520,117 @@ pub(crate) fn gemv_t(isa: Isa, y: &mut [f64], w: &[f64], x: &[f64]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn gemv_t_avx2(y: &mut [f64], w: &[f64], x: &[f64]) {
-    use std::arch::x86_64::{
-        __m256d, _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_setzero_pd, _mm256_storeu_pd,
-    };
     let rows = x.len();
     if rows == 0 {
         return linalg::gemv_t(y, w, x);
     }
     let cols = y.len().min(w.len() / rows);
-    let chunks = rows / 4;
     let mut j = 0;
-    while j + 4 <= cols {
-        let mut acc: [__m256d; 4] = [_mm256_setzero_pd(); 4];
-        for i in 0..chunks {
-            // SAFETY: 4 i + 3 < rows = x.len(), and column j + c < cols
-            // spans (j + c) rows .. (j + c + 1) rows <= cols rows <= w.len().
-            unsafe {
-                let xv = _mm256_loadu_pd(x.as_ptr().add(4 * i));
-                for (c, a) in acc.iter_mut().enumerate() {
-                    let wv = _mm256_loadu_pd(w.as_ptr().add((j + c) * rows + 4 * i));
-                    *a = _mm256_add_pd(*a, _mm256_mul_pd(wv, xv));
+    while j < cols {
+        let left = cols - j;
+        macro_rules! block {
+            ($($b:literal)*) => {
+                match left.min(12) {
+                    // SAFETY: columns j .. j + B <= cols of W and y.
+                    $($b => unsafe { gemv_t_block::<$b>(y, w, x, j) },)*
+                    _ => return,
                 }
+            };
+        }
+        block!(1 2 3 4 5 6 7 8 9 10 11 12);
+        j += left.min(12);
+    }
+}
+
+/// Columns j .. j + B of [`gemv_t_avx2`]: B vectors of four partial sums
+/// over the rows in chunks of four, then each column's
+/// (s0 + s1) + (s2 + s3) + tail, as [`linalg::dot`]. The caller checks
+/// that j + B <= y.len() and (j + B) x.len() <= w.len().
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn gemv_t_block<const B: usize>(y: &mut [f64], w: &[f64], x: &[f64], j: usize) {
+    use std::arch::x86_64::{
+        __m256d, _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_setzero_pd, _mm256_storeu_pd,
+    };
+    let rows = x.len();
+    let chunks = rows / 4;
+    let mut acc: [__m256d; B] = [_mm256_setzero_pd(); B];
+    for i in 0..chunks {
+        // SAFETY: 4 i + 3 < rows = x.len(), and column j + c < j + B spans
+        // (j + c) rows .. (j + c + 1) rows <= w.len() (the caller's check).
+        unsafe {
+            let xv = _mm256_loadu_pd(x.as_ptr().add(4 * i));
+            for (c, a) in acc.iter_mut().enumerate() {
+                let wv = _mm256_loadu_pd(w.as_ptr().add((j + c) * rows + 4 * i));
+                *a = _mm256_add_pd(*a, _mm256_mul_pd(wv, xv));
             }
         }
-        for (c, a) in acc.iter().enumerate() {
-            let mut l = [0.0f64; 4];
-            // SAFETY: `l` holds four f64.
-            unsafe { _mm256_storeu_pd(l.as_mut_ptr(), *a) };
-            let col = w.get((j + c) * rows..(j + c + 1) * rows).unwrap_or(&[]);
-            let mut tail = 0.0;
-            for (wi, xi) in col.iter().zip(x).skip(4 * chunks) {
-                tail += wi * xi;
-            }
-            if let Some(yj) = y.get_mut(j + c) {
-                *yj = (l[0] + l[1]) + (l[2] + l[3]) + tail;
-            }
+    }
+    for (c, a) in acc.iter().enumerate() {
+        let mut l = [0.0f64; 4];
+        // SAFETY: `l` holds four f64.
+        unsafe { _mm256_storeu_pd(l.as_mut_ptr(), *a) };
+        let col = w.get((j + c) * rows..(j + c + 1) * rows).unwrap_or(&[]);
+        let mut tail = 0.0;
+        for (wi, xi) in col.iter().zip(x).skip(4 * chunks) {
+            tail += wi * xi;
+        }
+        if let Some(yj) = y.get_mut(j + c) {
+            *yj = (l[0] + l[1]) + (l[2] + l[3]) + tail;
+        }
+    }
+}
+
+/// [`gemv_t`] of a three-row W: y_j = 0 + (((0 + w0j x0) + w1j x1) + w2j x2)
+/// as [`linalg::gemv_t`]'s few-row loop, four columns (twelve contiguous
+/// values) at a time.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gemv_t3_avx2(y: &mut [f64], w: &[f64], x: &[f64; 3]) {
+    use std::arch::x86_64::{
+        _mm256_add_pd, _mm256_blend_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_permute4x64_pd,
+        _mm256_setr_pd, _mm256_setzero_pd, _mm256_storeu_pd,
+    };
+    let cols = y.len().min(w.len() / 3);
+    let [x0, x1, x2] = *x;
+    // x by row over twelve values: x0 x1 x2 x0 | x1 x2 x0 x1 | x2 x0 x1 x2
+    let xv = [
+        _mm256_setr_pd(x0, x1, x2, x0),
+        _mm256_setr_pd(x1, x2, x0, x1),
+        _mm256_setr_pd(x2, x0, x1, x2),
+    ];
+    let zero = _mm256_setzero_pd();
+    let mut j = 0;
+    while j + 4 <= cols {
+        // SAFETY: values 3 j .. 3 j + 12 of w (j + 4 <= cols <= w.len() / 3)
+        // and y[j .. j + 4] (cols <= y.len()).
+        unsafe {
+            let p = w.as_ptr().add(3 * j);
+            // products of columns a b c d by row r: a0 a1 a2 b0 | b1 b2 c0 c1 | c2 d0 d1 d2
+            let v0 = _mm256_mul_pd(_mm256_loadu_pd(p), xv[0]);
+            let v1 = _mm256_mul_pd(_mm256_loadu_pd(p.add(4)), xv[1]);
+            let v2 = _mm256_mul_pd(_mm256_loadu_pd(p.add(8)), xv[2]);
+            // row 0: a0 d0 c0 b0 -> a0 b0 c0 d0
+            let r0 = _mm256_blend_pd::<0b0010>(_mm256_blend_pd::<0b0100>(v0, v1), v2);
+            let r0 = _mm256_permute4x64_pd::<0b01_10_11_00>(r0);
+            // row 1: b1 a1 d1 c1 -> a1 b1 c1 d1
+            let r1 = _mm256_blend_pd::<0b0100>(_mm256_blend_pd::<0b1001>(v0, v1), v2);
+            let r1 = _mm256_permute4x64_pd::<0b10_11_00_01>(r1);
+            // row 2: c2 b2 a2 d2 -> a2 b2 c2 d2
+            let r2 = _mm256_blend_pd::<0b1001>(_mm256_blend_pd::<0b0010>(v0, v1), v2);
+            let r2 = _mm256_permute4x64_pd::<0b11_00_01_10>(r2);
+            let s = _mm256_add_pd(_mm256_add_pd(_mm256_add_pd(zero, r0), r1), r2);
+            _mm256_storeu_pd(y.as_mut_ptr().add(j), _mm256_add_pd(zero, s));
         }
         j += 4;
     }
-    for (yj, col) in y.iter_mut().zip(w.chunks_exact(rows)).take(cols).skip(j) {
-        *yj = linalg::dot(col, x);
+    for (yj, col) in y.iter_mut().zip(w.chunks_exact(3)).take(cols).skip(j) {
+        let mut s = 0.0;
+        for (&wij, &xi) in col.iter().zip(x) {
+            s += wij * xi;
+        }
+        *yj = 0.0 + s;
     }
 }
 
@@ -585,6 +732,12 @@ mod tests {
             (5, 0),
             (0, 4),
             (4, 17),
+            (3, 1),
+            (3, 4),
+            (3, 7),
+            (3, 13),
+            (12, 25),
+            (8, 30),
         ] {
             let w: Vec<f64> = (0..r * c).map(|_| rng.normal()).collect();
             let q: Vec<f64> = (0..r * c).map(|_| rng.normal()).collect();
@@ -608,6 +761,16 @@ mod tests {
                 linalg::gemv_add(&mut want, &w, &x);
                 with_isa!(isa, affine(isa, &mut got, None, &w, &x, None));
                 assert_eq!(bits(&got), bits(&want), "gemv {r}x{c} {isa:?}");
+                let mut want_b = vec![0.0; r];
+                linalg::gemv_add(&mut want_b, &q, &m);
+                let mut got_b = vec![f64::NAN; r];
+                got.fill(f64::NAN);
+                with_isa!(
+                    isa,
+                    affine_pair(isa, (&mut got, &w, &x), (&mut got_b, &q, &m))
+                );
+                assert_eq!(bits(&got), bits(&want), "affine_pair a {r}x{c} {isa:?}");
+                assert_eq!(bits(&got_b), bits(&want_b), "affine_pair b {r}x{c} {isa:?}");
             }
         }
     }
@@ -671,6 +834,15 @@ mod tests {
                 let b = vec![-0.0; rows];
                 affine(isa, &mut got, Some(&b), &w[..rows * 4], &x, None);
                 assert!(got.iter().all(|v| v.is_sign_negative()));
+            }
+            // W^T x of negative zeros: +0.0 as linalg gives it
+            for rows in [3, 8] {
+                let x = vec![1.0; rows];
+                let mut got = vec![f64::NAN; 40 / rows];
+                gemv_t(isa, &mut got, &w[..rows * (40 / rows)], &x);
+                let mut want = vec![f64::NAN; 40 / rows];
+                linalg::gemv_t(&mut want, &w[..rows * (40 / rows)], &x);
+                assert_eq!(bits(&got), bits(&want), "gemv_t {rows} rows {isa:?}");
             }
         }
     }

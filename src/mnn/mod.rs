@@ -332,8 +332,7 @@ impl Mnn {
                     l.pi_q.step_norm_v();
                 }
                 for l in self.layers.iter_mut() {
-                    l.pi_w.step_u(isa, &l.w);
-                    l.pi_q.step_u(isa, &l.q);
+                    PowerIteration::step_u_pair(isa, (&mut l.pi_w, &l.w), (&mut l.pi_q, &l.q));
                 }
                 for l in self.layers.iter_mut() {
                     l.pi_w.step_norm_u();

@@ -545,51 +545,69 @@ fn time_parts_of_a_training_step() {
     let tisa = isa.training();
     let sv = time(&mut || {
         for _ in 0..n {
-            with_isa!(isa, for l in net.layers.iter_mut() {
-                l.pi_w.step_v(tisa, &l.w);
-                l.pi_q.step_v(tisa, &l.q);
-            });
+            with_isa!(
+                isa,
+                for l in net.layers.iter_mut() {
+                    l.pi_w.step_v(tisa, &l.w);
+                    l.pi_q.step_v(tisa, &l.q);
+                }
+            );
         }
     });
     let nv = time(&mut || {
         for _ in 0..n {
-            with_isa!(isa, for l in net.layers.iter_mut() {
-                l.pi_w.step_norm_v();
-                l.pi_q.step_norm_v();
-            });
+            with_isa!(
+                isa,
+                for l in net.layers.iter_mut() {
+                    l.pi_w.step_norm_v();
+                    l.pi_q.step_norm_v();
+                }
+            );
         }
     });
     let su = time(&mut || {
         for _ in 0..n {
-            with_isa!(isa, for l in net.layers.iter_mut() {
-                l.pi_w.step_u(tisa, &l.w);
-                l.pi_q.step_u(tisa, &l.q);
-            });
+            with_isa!(
+                isa,
+                for l in net.layers.iter_mut() {
+                    l.pi_w.step_u(tisa, &l.w);
+                    l.pi_q.step_u(tisa, &l.q);
+                }
+            );
         }
     });
     let su1 = time(&mut || {
         for _ in 0..n {
-            with_isa!(isa, for l in net.layers.iter_mut().skip(1) {
-                l.pi_w.step_u(tisa, &l.w);
-                l.pi_q.step_u(tisa, &l.q);
-            });
+            with_isa!(
+                isa,
+                for l in net.layers.iter_mut().skip(1) {
+                    l.pi_w.step_u(tisa, &l.w);
+                    l.pi_q.step_u(tisa, &l.q);
+                }
+            );
         }
     });
     let nu = time(&mut || {
         for _ in 0..n {
-            with_isa!(isa, for l in net.layers.iter_mut() {
-                l.pi_w.step_norm_u();
-                l.pi_q.step_norm_u();
-            });
+            with_isa!(
+                isa,
+                for l in net.layers.iter_mut() {
+                    l.pi_w.step_norm_u();
+                    l.pi_q.step_norm_u();
+                }
+            );
         }
     });
     let rs = time(&mut || {
         for _ in 0..n {
-            with_isa!(isa, for l in net.layers.iter_mut() {
-                let (sw, sq) = (l.pi_w.sigma(), l.pi_q.sigma());
-                spectral::rescale(&mut l.w, sw, sw, NormMode::Exact);
-                spectral::rescale(&mut l.q, sq, sq, NormMode::Exact);
-            });
+            with_isa!(
+                isa,
+                for l in net.layers.iter_mut() {
+                    let (sw, sq) = (l.pi_w.sigma(), l.pi_q.sigma());
+                    spectral::rescale(&mut l.w, sw, sw, NormMode::Exact);
+                    spectral::rescale(&mut l.q, sq, sq, NormMode::Exact);
+                }
+            );
         }
     });
     println!("step_v {sv:.3} norm_v {nv:.3} step_u {su:.3} (output layer {su1:.3}) norm_u {nu:.3} sigma+rescale {rs:.3}");
