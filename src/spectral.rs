@@ -83,23 +83,9 @@ impl PowerIteration {
         normalize(self.v.as_mut_slice(), EPS);
     }
 
-    /// Quarter 3: u = W v.
-    #[inline(always)]
-    pub(crate) fn step_u(&mut self, isa: kernels::Isa, w: &DMatrix<f64>) {
-        kernels::affine(
-            isa,
-            self.wv.as_mut_slice(),
-            None,
-            w.as_slice(),
-            self.v.as_slice(),
-            None,
-        );
-        linalg::copy(self.u.as_mut_slice(), self.wv.as_slice());
-    }
-
-    /// Quarter 3 of two power iterations at once (`a` of `w_a`, `b` of
-    /// `w_b`), their products side by side ([`kernels::affine_pair`]): the
-    /// same results as [`PowerIteration::step_u`] of each.
+    /// Quarter 3, of two power iterations at once (`a` of `w_a`, `b` of
+    /// `w_b`): u = W v of each, the two products side by side
+    /// ([`kernels::affine_pair`]; the same results as one after the other).
     #[inline(always)]
     pub(crate) fn step_u_pair(
         isa: kernels::Isa,

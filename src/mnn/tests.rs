@@ -570,8 +570,7 @@ fn time_parts_of_a_training_step() {
             with_isa!(
                 isa,
                 for l in net.layers.iter_mut() {
-                    l.pi_w.step_u(tisa, &l.w);
-                    l.pi_q.step_u(tisa, &l.q);
+                    PowerIteration::step_u_pair(tisa, (&mut l.pi_w, &l.w), (&mut l.pi_q, &l.q));
                 }
             );
         }
@@ -581,8 +580,7 @@ fn time_parts_of_a_training_step() {
             with_isa!(
                 isa,
                 for l in net.layers.iter_mut().skip(1) {
-                    l.pi_w.step_u(tisa, &l.w);
-                    l.pi_q.step_u(tisa, &l.q);
+                    PowerIteration::step_u_pair(tisa, (&mut l.pi_w, &l.w), (&mut l.pi_q, &l.q));
                 }
             );
         }
