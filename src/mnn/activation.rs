@@ -223,13 +223,13 @@ fn tanh_group_avx512(x: &mut [f64]) {
 }
 
 /// Vectors of four values whose polynomials [`tanh_inplace_avx2`] evaluates
-/// side by side: 2 x 7 of the 16 registers for p and r, one for the
-/// coefficient.
+/// side by side: 13 of the 16 registers for p, one for the coefficient
+/// (r is read from memory by each multiply).
 #[cfg(target_arch = "x86_64")]
-const GROUP_AVX2: usize = 7;
+const GROUP_AVX2: usize = 13;
 
 /// [`tanh_inplace`] in AVX2: [`tanh`]'s operations, in its order, on every
-/// lane, [`GROUP_AVX2`] vectors (28 values) at a time; the last values
+/// lane, [`GROUP_AVX2`] vectors (52 values) at a time; the last values
 /// through a zero-padded buffer.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
@@ -251,10 +251,12 @@ fn tanh_inplace_avx2(x: &mut [f64]) {
 }
 
 /// [`tanh`] of [`GROUP_AVX2`] vectors of four values, stage by stage across
-/// the vectors, the polynomial in assembly as in [`tanh_group_avx512`] (one
-/// vector at a time its 13 dependent multiply-add steps leave the adders
-/// waiting; the compiler's scheduler puts interleaved chains back one after
-/// the other).
+/// the vectors. Each value's 13 polynomial steps depend one on the next (a
+/// multiply, then an add); the polynomial is written in assembly, as in
+/// [`tanh_group_avx512`], so that the 13 chains stay interleaved (the
+/// compiler's scheduler puts them back one after the other), with r a
+/// memory operand of each multiply so that the chains fit the 16 registers.
+/// The same multiply and add (no fused multiply-add) as the rest.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn tanh_group_avx2(x: &mut [f64; 4 * GROUP_AVX2]) {
@@ -294,18 +296,26 @@ fn tanh_group_avx2(x: &mut [f64; 4 * GROUP_AVX2]) {
         );
     }
     let mut p = [c(TAYLOR[12]); GROUP_AVX2];
+    let rp = r.as_ptr();
     for &t in TAYLOR[..12].iter().rev() {
-        // SAFETY: register-only arithmetic (vmulpd, vaddpd) on AVX
-        // registers, which this function's target feature provides.
+        // SAFETY: vmulpd with the 13 vectors of `r` (read through `rp`,
+        // 32-byte steps within the array) and vaddpd, on AVX registers,
+        // which this function's target feature provides.
         unsafe {
             std::arch::asm!(
-            "vmulpd {p0}, {p0}, {r0}",
-            "vmulpd {p1}, {p1}, {r1}",
-            "vmulpd {p2}, {p2}, {r2}",
-            "vmulpd {p3}, {p3}, {r3}",
-            "vmulpd {p4}, {p4}, {r4}",
-            "vmulpd {p5}, {p5}, {r5}",
-            "vmulpd {p6}, {p6}, {r6}",
+            "vmulpd {p0}, {p0}, ymmword ptr [{rp}]",
+            "vmulpd {p1}, {p1}, ymmword ptr [{rp} + 32]",
+            "vmulpd {p2}, {p2}, ymmword ptr [{rp} + 64]",
+            "vmulpd {p3}, {p3}, ymmword ptr [{rp} + 96]",
+            "vmulpd {p4}, {p4}, ymmword ptr [{rp} + 128]",
+            "vmulpd {p5}, {p5}, ymmword ptr [{rp} + 160]",
+            "vmulpd {p6}, {p6}, ymmword ptr [{rp} + 192]",
+            "vmulpd {p7}, {p7}, ymmword ptr [{rp} + 224]",
+            "vmulpd {p8}, {p8}, ymmword ptr [{rp} + 256]",
+            "vmulpd {p9}, {p9}, ymmword ptr [{rp} + 288]",
+            "vmulpd {p10}, {p10}, ymmword ptr [{rp} + 320]",
+            "vmulpd {p11}, {p11}, ymmword ptr [{rp} + 352]",
+            "vmulpd {p12}, {p12}, ymmword ptr [{rp} + 384]",
             "vaddpd {p0}, {p0}, {c}",
             "vaddpd {p1}, {p1}, {c}",
             "vaddpd {p2}, {p2}, {c}",
@@ -313,6 +323,12 @@ fn tanh_group_avx2(x: &mut [f64; 4 * GROUP_AVX2]) {
             "vaddpd {p4}, {p4}, {c}",
             "vaddpd {p5}, {p5}, {c}",
             "vaddpd {p6}, {p6}, {c}",
+            "vaddpd {p7}, {p7}, {c}",
+            "vaddpd {p8}, {p8}, {c}",
+            "vaddpd {p9}, {p9}, {c}",
+            "vaddpd {p10}, {p10}, {c}",
+            "vaddpd {p11}, {p11}, {c}",
+            "vaddpd {p12}, {p12}, {c}",
             p0 = inout(ymm_reg) p[0],
             p1 = inout(ymm_reg) p[1],
             p2 = inout(ymm_reg) p[2],
@@ -320,15 +336,15 @@ fn tanh_group_avx2(x: &mut [f64; 4 * GROUP_AVX2]) {
             p4 = inout(ymm_reg) p[4],
             p5 = inout(ymm_reg) p[5],
             p6 = inout(ymm_reg) p[6],
-            r0 = in(ymm_reg) r[0],
-            r1 = in(ymm_reg) r[1],
-            r2 = in(ymm_reg) r[2],
-            r3 = in(ymm_reg) r[3],
-            r4 = in(ymm_reg) r[4],
-            r5 = in(ymm_reg) r[5],
-            r6 = in(ymm_reg) r[6],
+            p7 = inout(ymm_reg) p[7],
+            p8 = inout(ymm_reg) p[8],
+            p9 = inout(ymm_reg) p[9],
+            p10 = inout(ymm_reg) p[10],
+            p11 = inout(ymm_reg) p[11],
+            p12 = inout(ymm_reg) p[12],
+            rp = in(reg) rp,
             c = in(ymm_reg) c(t),
-                options(pure, nomem, nostack),
+                options(pure, readonly, nostack),
             );
         }
     }
