@@ -290,7 +290,7 @@ def read_events(path: str) -> CrazyflieEvents:
             i = int(np.argmax(np.diff(ts.astype(np.int64)) < 0))
             raise LogError(f"{where}: event {name!r}: timestamp goes backwards at record {i + 1}")
         rec["timestamp"] = ts * scale
-        for f in rec.dtype.names[1:]:
+        for f in (rec.dtype.names or ())[1:]:
             rec[f] = raw[f]
         events[name] = rec
         ids[name] = eid
