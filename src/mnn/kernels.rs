@@ -585,21 +585,30 @@ unsafe fn gemv_t_block<const B: usize>(y: &mut [f64], w: &[f64], x: &[f64], j: u
 /// [`gemv_t`] of a three-row W: y_j = 0 + (((0 + w0j x0) + w1j x1) + w2j x2)
 /// as [`linalg::gemv_t`]'s few-row loop, four columns (twelve contiguous
 /// values) at a time.
+/// A three-row column-major matrix's twelve values of four columns in three
+/// vectors hold the rows 0 1 2 0 | 1 2 0 1 | 2 0 1 2: `v` (one value per
+/// row) laid out the same way.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn by_row3(v: &[f64; 3]) -> [std::arch::x86_64::__m256d; 3] {
+    use std::arch::x86_64::_mm256_setr_pd;
+    let [v0, v1, v2] = *v;
+    [
+        _mm256_setr_pd(v0, v1, v2, v0),
+        _mm256_setr_pd(v1, v2, v0, v1),
+        _mm256_setr_pd(v2, v0, v1, v2),
+    ]
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn gemv_t3_avx2(y: &mut [f64], w: &[f64], x: &[f64; 3]) {
     use std::arch::x86_64::{
         _mm256_add_pd, _mm256_blend_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_permute4x64_pd,
-        _mm256_setr_pd, _mm256_setzero_pd, _mm256_storeu_pd,
+        _mm256_setzero_pd, _mm256_storeu_pd,
     };
     let cols = y.len().min(w.len() / 3);
-    let [x0, x1, x2] = *x;
-    // x by row over twelve values: x0 x1 x2 x0 | x1 x2 x0 x1 | x2 x0 x1 x2
-    let xv = [
-        _mm256_setr_pd(x0, x1, x2, x0),
-        _mm256_setr_pd(x1, x2, x0, x1),
-        _mm256_setr_pd(x2, x0, x1, x2),
-    ];
+    let xv = by_row3(x);
     let zero = _mm256_setzero_pd();
     let mut j = 0;
     while j + 4 <= cols {
@@ -661,16 +670,10 @@ pub(crate) fn ger<const ASSIGN: bool>(isa: Isa, w: &mut [f64], alpha: f64, d: &[
 fn ger3_avx2<const ASSIGN: bool>(w: &mut [f64], alpha: f64, d: &[f64; 3], x: &[f64]) {
     use std::arch::x86_64::{
         _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_permute4x64_pd, _mm256_set1_pd,
-        _mm256_setr_pd, _mm256_setzero_pd, _mm256_storeu_pd,
+        _mm256_setzero_pd, _mm256_storeu_pd,
     };
     let cols = x.len().min(w.len() / 3);
-    let [d0, d1, d2] = *d;
-    // the rows of twelve values: d0 d1 d2 d0 | d1 d2 d0 d1 | d2 d0 d1 d2
-    let dv = [
-        _mm256_setr_pd(d0, d1, d2, d0),
-        _mm256_setr_pd(d1, d2, d0, d1),
-        _mm256_setr_pd(d2, d0, d1, d2),
-    ];
+    let dv = by_row3(d);
     let av = _mm256_set1_pd(alpha);
     let mut j = 0;
     while j + 4 <= cols {
