@@ -194,7 +194,8 @@ pub(crate) struct Window {
     gx: Vec<f64>,
     /// d_i times the adjoint of step j+1, per feedback entry.
     cx: Vec<f64>,
-    /// The outputs of the teacher-forced warm-up (not used).
+    /// The outputs of the teacher-forced warm-up: not kept, but the blocked
+    /// loop reads each step's previous output from them.
     pred: Vec<f64>,
     /// The output block of the warm-up's blocked steps.
     blk: OutputBlock,

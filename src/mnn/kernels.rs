@@ -582,9 +582,6 @@ unsafe fn gemv_t_block<const B: usize>(y: &mut [f64], w: &[f64], x: &[f64], j: u
     }
 }
 
-/// [`gemv_t`] of a three-row W: y_j = 0 + (((0 + w0j x0) + w1j x1) + w2j x2)
-/// as [`linalg::gemv_t`]'s few-row loop, four columns (twelve contiguous
-/// values) at a time.
 /// A three-row column-major matrix's twelve values of four columns in three
 /// vectors hold the rows 0 1 2 0 | 1 2 0 1 | 2 0 1 2: `v` (one value per
 /// row) laid out the same way.
@@ -600,6 +597,9 @@ fn by_row3(v: &[f64; 3]) -> [std::arch::x86_64::__m256d; 3] {
     ]
 }
 
+/// [`gemv_t`] of a three-row W: y_j = 0 + (((0 + w0j x0) + w1j x1) + w2j x2)
+/// as [`linalg::gemv_t`]'s few-row loop, four columns (twelve contiguous
+/// values) at a time, the columns left over through that loop.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn gemv_t3_avx2(y: &mut [f64], w: &[f64], x: &[f64; 3]) {
@@ -634,12 +634,8 @@ fn gemv_t3_avx2(y: &mut [f64], w: &[f64], x: &[f64; 3]) {
         }
         j += 4;
     }
-    for (yj, col) in y.iter_mut().zip(w.chunks_exact(3)).take(cols).skip(j) {
-        let mut s = 0.0;
-        for (&wij, &xi) in col.iter().zip(x) {
-            s += wij * xi;
-        }
-        *yj = 0.0 + s;
+    if let (Some(y), Some(w)) = (y.get_mut(j..cols), w.get(3 * j..3 * cols)) {
+        linalg::gemv_t(y, w, x);
     }
 }
 
@@ -647,7 +643,8 @@ fn gemv_t3_avx2(y: &mut [f64], w: &[f64], x: &[f64; 3]) {
 /// ([`linalg::outer`]), bit for bit. With `isa` AVX2 a three-row W (an
 /// output layer), which is contiguous three values a column, runs four
 /// columns (twelve values, three vectors) at a time: alpha x_j for four
-/// columns in one vector, spread to the rows by permutes.
+/// columns in one vector, spread to the rows by permutes; the columns left
+/// over go through the linalg code.
 #[inline(always)]
 pub(crate) fn ger<const ASSIGN: bool>(isa: Isa, w: &mut [f64], alpha: f64, d: &[f64], x: &[f64]) {
     #[cfg(target_arch = "x86_64")]
@@ -700,14 +697,11 @@ fn ger3_avx2<const ASSIGN: bool>(w: &mut [f64], alpha: f64, d: &[f64; 3], x: &[f
         }
         j += 4;
     }
-    for (col, &xj) in w.chunks_exact_mut(3).zip(x).take(cols).skip(j) {
-        let s = alpha * xj;
-        for (wij, &di) in col.iter_mut().zip(d) {
-            if ASSIGN {
-                *wij = 0.0 + s * di;
-            } else {
-                *wij += s * di;
-            }
+    if let (Some(w), Some(x)) = (w.get_mut(3 * j..3 * cols), x.get(j..cols)) {
+        if ASSIGN {
+            linalg::outer(w, alpha, d, x);
+        } else {
+            linalg::ger(w, alpha, d, x);
         }
     }
 }
