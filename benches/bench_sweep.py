@@ -9,9 +9,13 @@ Prints, per build, the wall time of each pool size (min / median over the
 repeats) and the speed-up 2 vs 1 worker, the ratio new / reference at each
 pool size, and whether every run wrote the same table.
 
+``--fusion`` adds the fused (EKF) rows, whose filterpy replays dominate then; ``--pool
+process`` uses ProcessPoolExecutor instead (the filterpy replays hold the GIL).
+
 Usage::
 
     python benches/bench_sweep.py --reference /path/to/reference/python [--repeats 3]
+        [--gammas 0.5,1,2,4] [--fusion] [--pool thread|process]
 
 ``--reference`` defaults to ``$SNMNN_REFERENCE``; without one only this
 checkout is measured.
@@ -41,8 +45,10 @@ logs = [snmnn.simulate(p, 60.0, seed=i)
         for i, p in enumerate(["random", "random", "square", "circle", "random", "random"])]
 train, test = snmnn.split_flights(logs, ratio=(3, 2), seed=0)
 gammas = [None if g == "None" else float(g) for g in sys.argv[2].split(",")]
-opts = {"epochs": 50, "windows": (2.0, 10.0), "progress": False, "fusion": False}
-with cf.ThreadPoolExecutor(max_workers=workers) as ex:
+opts = {"epochs": 50, "windows": (2.0, 10.0), "progress": False,
+        "fusion": None if sys.argv[3] == "fused" else False}
+pool = cf.ThreadPoolExecutor if sys.argv[4] == "thread" else cf.ProcessPoolExecutor
+with pool(max_workers=workers) as ex:
     t0 = time.perf_counter()
     res = snmnn.sweep(train, test, gammas, executor=ex, **opts)
     wall = time.perf_counter() - t0
@@ -50,10 +56,12 @@ print(json.dumps({"wall": wall, "table": hashlib.sha256(res.to_csv().encode()).h
 """
 
 
-def measure(python_dir: Path, workers: int, scratch: Path, gammas: str) -> dict[str, float | str]:
+def measure(python_dir: Path, workers: int, scratch: Path, gammas: str, fused: bool = False,
+            pool: str = "thread") -> dict[str, float | str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(python_dir)
-    proc = subprocess.run([sys.executable, "-c", CHILD, str(workers), gammas], cwd=scratch, env=env,
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(workers), gammas,
+                           "fused" if fused else "free", pool], cwd=scratch, env=env,
                           capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise SystemExit(f"sweep failed under {python_dir}:\n{proc.stderr[-3000:]}")
@@ -74,6 +82,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="the sweep's points (None: the plain MNN, which trains in about 55 %% of "
                          "an SN-MNN point's time, so these four cannot split evenly over 2 workers: "
                          "at best 1.80x; 0.5,1,2,4 split evenly)")
+    ap.add_argument("--fusion", action="store_true",
+                    help="with the fused (EKF) rows: the sweep replays the filterpy EKF baselines "
+                         "(once for all points; they hold the GIL, so use --pool process)")
+    ap.add_argument("--pool", choices=("thread", "process"), default="thread",
+                    help="ThreadPoolExecutor (default) or ProcessPoolExecutor of 1 and of 2 workers")
     # run by bench.py, the command line holds bench.py's own arguments: leave them
     args, _ = ap.parse_known_args(argv)
     builds = {"new": NEW}
@@ -88,11 +101,12 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.repeats):
             for workers in (1, 2):
                 for label, where in builds.items():
-                    r = measure(where, workers, Path(tmp), args.gammas)
+                    r = measure(where, workers, Path(tmp), args.gammas, args.fusion, args.pool)
                     walls.setdefault((label, workers), []).append(float(r["wall"]))
                     tables.add(str(r["table"]))
-    print(f"sweep of 4 points, 50 epochs, 4 training flights, {os.cpu_count()} cores; "
-          f"{args.repeats} runs each, alternating builds; min / median")
+    print(f"sweep of 4 points ({args.gammas}), 50 epochs, 4 training flights, "
+          f"{'with' if args.fusion else 'without'} the fused rows, {args.pool} pool, "
+          f"{os.cpu_count()} cores; {args.repeats} runs each, alternating builds; min / median")
     for label in builds:
         one, two = walls[(label, 1)], walls[(label, 2)]
         print(f"  {label:<9} 1 worker {_span(one)}   2 workers {_span(two)}   speed-up 2 vs 1: "

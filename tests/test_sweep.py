@@ -82,3 +82,50 @@ def test_bad_arguments(flights):
         snmnn.sweep(train, test, [1.0], widths=[3], **OPTS)
     with pytest.raises(ValueError, match="test flights"):
         snmnn.sweep(train, [], [1.0], **OPTS)
+
+
+def test_rows_are_each_points_compare_and_the_baselines_run_once(flights):
+    # every row of a fused sweep is the row compare() gives for that point's estimator alone
+    # (the baselines from one run for all points, the same bits), and the baselines' EKF
+    # replays run once per test flight and window, not once per point
+    from snmnn.fusion import replay
+
+    train, test = flights
+    calls: list[str] = []
+
+    def counting(log, source, outage=None, **kw):
+        calls.append("estimator" if isinstance(source, snmnn.BaseEstimator) else str(source))
+        return replay(log, source, outage=outage, **kw)
+
+    with cf.ThreadPoolExecutor(max_workers=2) as ex:
+        res = snmnn.sweep(train, test, [0.5, 2.0, None], executor=ex, fusion=counting, **OPTS)
+    baseline_calls = len([c for c in calls if c != "estimator"])
+    keys = [(r.name, r.mode) for r in res.rows]
+    assert len(keys) == len(set(keys))
+    for name, est in res.estimators.items():
+        calls.clear()
+        comp = snmnn.evaluate.compare(train, test, estimators={name: est}, windows=OPTS["windows"],
+                                      fusion=counting)
+        assert len([c for c in calls if c != "estimator"]) == baseline_calls > 0
+        assert {(r.name, r.mode) for r in comp.rows} <= set(keys)
+        for r in comp.rows:
+            assert res.row(r.name, r.mode) == r, (r.name, r.mode)
+    # with the default replay too (its own one-pass windows)
+    with cf.ThreadPoolExecutor(max_workers=2) as ex:
+        res = snmnn.sweep(train, test, [0.5, None], executor=ex, fusion=None, **OPTS)
+    for name, est in res.estimators.items():
+        comp = snmnn.evaluate.compare(train, test, estimators={name: est}, windows=OPTS["windows"],
+                                      fusion=None)
+        for r in comp.rows:
+            assert res.row(r.name, r.mode) == r, (r.name, r.mode)
+
+
+def test_mixed_rates_are_refused(flights):
+    train, test = flights
+
+    def make(gamma, seed):
+        return snmnn.Estimator(gamma=gamma, seed=seed, hidden=[8], rate_hz=50.0 if gamma else 25.0)
+
+    with pytest.raises(ValueError, match="different rates"):
+        snmnn.sweep(train, test, [1.0, None], estimator=make, epochs=1, windows=(2.0,), progress=False,
+                    executor=cf.ThreadPoolExecutor(max_workers=1))

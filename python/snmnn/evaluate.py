@@ -571,23 +571,23 @@ def _name_estimators(estimators: Mapping[str, BaseEstimator] | Sequence[BaseEsti
 def _flight_rows(log: FlightLog, rate: float, named: dict[str, BaseEstimator], physics: Physics | None,
                  windows: tuple[float, ...], warmup_s: float, fuse: FusionFn | None,
                  keys: Sequence[tuple[str, str]], noises: Mapping[str, Any],
-                 imu_row: str) -> dict[tuple[str, str], _Acc]:
+                 imu_row: str, baselines: bool = True) -> dict[tuple[str, str], _Acc]:
     """One test flight's errors, one accumulator per row (a task of :func:`compare`'s executor)."""
     acc = {k: _Acc() for k in keys}
-    _evaluate_flight(log, rate, named, physics, windows, warmup_s, fuse, acc, noises, imu_row)
+    _evaluate_flight(log, rate, named, physics, windows, warmup_s, fuse, acc, noises, imu_row, baselines)
     return acc
 
 
 def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator], physics: Physics | None,
                      windows: tuple[float, ...], warmup_s: float, fuse: FusionFn | None,
                      acc: dict[tuple[str, str], _Acc], noises: Mapping[str, Any],
-                     imu_row: str) -> None:
-    """Adds one test flight's errors to every row's accumulator."""
+                     imu_row: str, baselines: bool = True) -> None:
+    """Adds one test flight's errors to every row's accumulator; without ``baselines``
+    only the estimators' rows (each row's figures do not depend on the others)."""
     res = prepare_log(log, rate)
     t, y = res.t, res.pos
     n = len(t)
     tiles = [(w, j0, j1) for w in windows for j0, j1 in tile_windows(t, w, warmup_s)]
-    vel = causal_velocity(res)  # the outage anchors may not see the future
 
     def add_windows(key: tuple[str, str], fn: Callable[[int, int], np.ndarray]) -> None:
         for w, j0, j1 in tiles:
@@ -616,28 +616,31 @@ def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator
             # over its output would fuse the same IMU twice (and be worse than it)
             acc[(name, "fused")].add(st.free(0), y[1:])
             add_windows((name, "fused"), st.free)
-    acc[("persistence", "teacher")].add(persistence(y), y[1:])
-    acc[("constant velocity", "teacher")].add(constant_velocity(y), y[1:])
-    acc[("hold", "free")].add(hold(y, 0, n - 1), y[1:])
-    add_windows(("hold", "free"), lambda j0, j1: hold(y, j0, j1))
-    key = ("constant-velocity extrapolation", "free")
-    acc[key].add(cv_extrapolation(t, y, vel, 0, n - 1), y[1:])
-    add_windows(key, lambda j0, j1: cv_extrapolation(t, y, vel, j0, j1))
-    if physics is not None:
-        key = ("physics dead reckoning", "free")
-        acc[key].add(physics.rollout(res, 0, n - 1, vel), y[1:])
-        rolled = physics.rollout_windows(res, [(j0, j1) for _, j0, j1 in tiles], vel)
-        for (w, j0, j1), roll in zip(tiles, rolled):
-            acc[key].windows.append(window_result(roll, y, t, j0, j1, w))
+    if baselines:
+        vel = causal_velocity(res)  # the outage anchors may not see the future
+        acc[("persistence", "teacher")].add(persistence(y), y[1:])
+        acc[("constant velocity", "teacher")].add(constant_velocity(y), y[1:])
+        acc[("hold", "free")].add(hold(y, 0, n - 1), y[1:])
+        add_windows(("hold", "free"), lambda j0, j1: hold(y, j0, j1))
+        key = ("constant-velocity extrapolation", "free")
+        acc[key].add(cv_extrapolation(t, y, vel, 0, n - 1), y[1:])
+        add_windows(key, lambda j0, j1: cv_extrapolation(t, y, vel, j0, j1))
+        if physics is not None:
+            key = ("physics dead reckoning", "free")
+            acc[key].add(physics.rollout(res, 0, n - 1, vel), y[1:])
+            rolled = physics.rollout_windows(res, [(j0, j1) for _, j0, j1 in tiles], vel)
+            for (w, j0, j1), roll in zip(tiles, rolled):
+                acc[key].windows.append(window_result(roll, y, t, j0, j1, w))
 
-    if fuse is not None:
-        sources: list[tuple[str, Any, Any]] = [(nm, e, e) for nm, e in named.items()
-                                               if not e.FUSES_IMU]
+    sources: list[tuple[str, Any, Any]] = [(nm, e, e) for nm, e in named.items()
+                                           if not e.FUSES_IMU]
+    if baselines:
         sources += [(imu_row, None, "gps")]
+    gps_pass = None
+    if fuse is not None and sources:
         outages = [(float(t[j0]), float(t[j1])) for _, j0, j1 in tiles]
         from snmnn import fusion as _fusion
 
-        gps_pass = None
         if fuse is _fusion.replay and tiles:
             # one GPS-fused pass, then every window from its own start, with the fix's
             # noise calibrated on outages of the window's length; the pass is also the
@@ -671,6 +674,7 @@ def _evaluate_flight(log: FlightLog, rate: float, named: dict[str, BaseEstimator
                 track = _on_clock(r, t)
                 acc[(name, "fused")].windows.append(
                     window_result(track[j0 + 1 : j1 + 1], y, t, j0, j1, w))
+    if fuse is not None and baselines:
         if gps_pass is None:
             gps_pass = fuse(log, "gps", outage=None, **_replay_kw(fuse, "gps", rate, None))
         gps = _on_clock(gps_pass, t)
@@ -762,21 +766,33 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
     if len(rates) > 1:
         raise ValueError(f"compare: estimators run at different rates {sorted(rates)}; use one rate_hz")
     rate = rates.pop() if rates else float(estimator_options.get("rate_hz", 50.0))
-    fuse: FusionFn | None
+    return _evaluate(train, test, named, rate, windows, _resolve_fusion(fusion), float(warmup_s),
+                     progress, executor)
+
+
+def _resolve_fusion(fusion: FusionFn | bool | None) -> FusionFn | None:
+    """:func:`compare`'s ``fusion`` argument as the replay to run, or None (no fused rows)."""
     if fusion is None or fusion is True:
         fuse = _default_fusion()
         if fusion is True and fuse is None:
             raise ImportError("compare: fusion=True but snmnn.fusion.replay is not importable")
-    elif fusion is False:
-        fuse = None
-    elif callable(fusion):
-        fuse = fusion
-    else:
-        raise TypeError(f"fusion: expected a callable, None or False, got {type(fusion).__name__}")
+        return fuse
+    if fusion is False:
+        return None
+    if callable(fusion):
+        return fusion
+    raise TypeError(f"fusion: expected a callable, None or False, got {type(fusion).__name__}")
 
+
+def _evaluate(train: list[FlightLog], test: list[FlightLog], named: dict[str, BaseEstimator], rate: float,
+              windows: tuple[float, ...], fuse: FusionFn | None, warmup_s: float, progress: bool,
+              executor: Executor | None, baselines: bool = True) -> Comparison:
+    """:func:`compare` of fitted estimators ``named`` on the clock ``rate``; without
+    ``baselines`` only their rows (no baseline is run: a sweep runs them once for all
+    its points, :func:`snmnn.sweep`), with no estimator only the baselines'."""
     # the physics baseline is fitted on the training flights; without them
     # (evaluating saved models only) its row is left out
-    physics = Physics.fit([prepare_log(log, rate) for log in train]) if train else None
+    physics = Physics.fit([prepare_log(log, rate) for log in train]) if train and baselines else None
     # the accuracy of each estimator's fix, measured on outages of each window's
     # length in the training flights (its free-mode error growth); without
     # training flights the fused rows use FusionNoise's uncalibrated guess
@@ -803,19 +819,22 @@ def compare(train: Sequence[FlightLog], test: Sequence[FlightLog], *,
     keys: list[tuple[str, str]] = []
     for name in named:
         keys.append((name, "teacher"))
-    keys += [("persistence", "teacher"), ("constant velocity", "teacher")]
+    if baselines:
+        keys += [("persistence", "teacher"), ("constant velocity", "teacher")]
     for name in named:
         keys.append((name, "free"))
-    keys += [("hold", "free"), ("constant-velocity extrapolation", "free")]
+    if baselines:
+        keys += [("hold", "free"), ("constant-velocity extrapolation", "free")]
     if physics is not None:
         keys.append(("physics dead reckoning", "free"))
     if fuse is not None:
         for name in named:
             keys.append((name, "fused"))
-        keys += [(imu_row, "fused"), ("EKF GPS (no outage)", "fused")]
+        if baselines:
+            keys += [(imu_row, "fused"), ("EKF GPS (no outage)", "fused")]
     acc = {k: _Acc() for k in keys}
 
-    args = (rate, named, physics, windows, warmup_s, fuse, keys, noises, imu_row)
+    args = (rate, named, physics, windows, warmup_s, fuse, keys, noises, imu_row, baselines)
     parts: Iterable[dict[tuple[str, str], _Acc]]
     if executor is None:
         parts = (_flight_rows(log, *args) for log in test)

@@ -26,7 +26,15 @@ from typing import TYPE_CHECKING, Any
 
 from snmnn.contract import BaseEstimator
 from snmnn.estimator import Estimator
-from snmnn.evaluate import DEFAULT_WINDOWS, WARMUP_S, Comparison, FusionFn, Row, compare
+from snmnn.evaluate import (
+    DEFAULT_WINDOWS,
+    WARMUP_S,
+    Comparison,
+    FusionFn,
+    Row,
+    _evaluate,
+    _resolve_fusion,
+)
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -132,18 +140,24 @@ KINDS: dict[str, Callable[..., BaseEstimator]] = {"paper": _make_paper, "hybrid"
 
 def _one(train: list[FlightLog], test: list[FlightLog], gamma: float | None, seed: int,
          est_kwargs: dict[str, Any], epochs: int, windows: tuple[float, ...], warmup_s: float,
-         fusion: FusionFn | bool | None, make: Callable[..., BaseEstimator] = _make_paper,
-         kind: str = "SN-MNN"
-         ) -> tuple[list[Row], BaseEstimator, Comparison]:
-    """One sweep point (runs on a worker)."""
+         fuse: FusionFn | None, make: Callable[..., BaseEstimator] = _make_paper,
+         kind: str = "SN-MNN") -> tuple[list[Row], BaseEstimator]:
+    """One sweep point (runs on a worker): its estimator trained and its rows of the
+    table (the baselines are run once, by :func:`_baselines`)."""
     est = make(gamma, seed, **est_kwargs)
     if not isinstance(est, BaseEstimator):
         raise TypeError(f"sweep: the estimator factory returned a {type(est).__name__}, not an estimator")
     est.fit(train, epochs=epochs, progress=False)
     name = sweep_name(gamma, seed, kind)
-    comp = compare(train, test, estimators={name: est}, windows=windows, warmup_s=warmup_s,
-                   fusion=fusion, progress=False)
-    return comp.rows, est, comp
+    comp = _evaluate(train, test, {name: est}, float(est.rate_hz), windows, fuse, warmup_s,
+                     progress=False, executor=None, baselines=False)
+    return comp.rows, est
+
+
+def _baselines(train: list[FlightLog], test: list[FlightLog], rate: float, windows: tuple[float, ...],
+               warmup_s: float, fuse: FusionFn | None) -> Comparison:
+    """The baselines' rows of a sweep on the points' clock, once for all points (a task)."""
+    return _evaluate(train, test, {}, rate, windows, fuse, warmup_s, progress=False, executor=None)
 
 
 def sweep(train: Sequence[FlightLog], test: Sequence[FlightLog], gammas: Sequence[float | None], *,
@@ -203,6 +217,13 @@ def sweep(train: Sequence[FlightLog], test: Sequence[FlightLog], gammas: Sequenc
     if not train or not test:
         raise ValueError(f"sweep: need training and test flights, got {len(train)} and {len(test)}")
     points = [(g, s) for g in gammas for s in seeds]
+    fuse = _resolve_fusion(fusion)
+    windows = tuple(float(w) for w in windows)
+    # the clock every point's estimator runs on (the baselines run on it once)
+    probe = make(gammas[0], seeds[0], **estimator_options)
+    if not isinstance(probe, BaseEstimator):
+        raise TypeError(f"sweep: the estimator factory returned a {type(probe).__name__}, not an estimator")
+    rate = float(probe.rate_hz)
     own = executor is None
     if own:
         workers = min(len(points), os.cpu_count() or 1)
@@ -215,27 +236,32 @@ def sweep(train: Sequence[FlightLog], test: Sequence[FlightLog], gammas: Sequenc
         bar = tqdm(total=len(points), desc="sweep", unit="point")
     try:
         futures = {executor.submit(_one, train, test, g, s, dict(estimator_options), int(epochs),
-                                   tuple(float(w) for w in windows), float(warmup_s), fusion,
-                                   make, kind): (g, s)
+                                   windows, float(warmup_s), fuse, make, kind): (g, s)
                    for g, s in points}
-        results: dict[tuple[float | None, int], tuple[list[Row], BaseEstimator, Comparison]] = {}
+        # the baselines once (with fused rows, their EKF replays would otherwise run again
+        # for every point), after the points so that they fill a worker's idle end
+        base_future = executor.submit(_baselines, train, test, rate, windows, float(warmup_s), fuse)
+        results: dict[tuple[float | None, int], tuple[list[Row], BaseEstimator]] = {}
         for fut in cf.as_completed(futures):
             results[futures[fut]] = fut.result()
             if bar is not None:
                 bar.update(1)
+        base = base_future.result()
     finally:
         if bar is not None:
             bar.close()
         if own:
             executor.shutdown(wait=True)
-    first = results[points[0]][2]
-    names = {sweep_name(g, s, kind) for g, s in points}
-    est_rows = [r for p in points for r in results[p][0] if r.name in names]
-    base_rows = [r for r in first.rows if r.name not in names]
+    for g, s in points:
+        est = results[(g, s)][1]
+        if float(est.rate_hz) != rate:
+            raise ValueError(f"sweep: the estimators run at different rates ({rate:g} Hz and "
+                             f"{float(est.rate_hz):g} Hz for gamma={g}, seed={s}); use one rate_hz")
+    est_rows = [r for p in points for r in results[p][0]]
     order = {"teacher": 0, "free": 1, "fused": 2}
-    rows = sorted(est_rows + base_rows, key=lambda r: order.get(r.mode, 3))
-    return SweepResult(rows=rows, windows=first.windows, n_test_flights=first.n_test_flights,
-                       rate_hz=first.rate_hz, warmup_s=first.warmup_s, physics=first.physics,
+    rows = sorted(est_rows + base.rows, key=lambda r: order.get(r.mode, 3))
+    return SweepResult(rows=rows, windows=base.windows, n_test_flights=base.n_test_flights,
+                       rate_hz=base.rate_hz, warmup_s=base.warmup_s, physics=base.physics,
                        estimators={sweep_name(g, s, kind): results[(g, s)][1] for g, s in points},
                        gammas=gammas, seeds=seeds,
                        points={sweep_name(g, s, kind): (g, s) for g, s in points}, kind=kind)
