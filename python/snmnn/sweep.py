@@ -12,7 +12,9 @@ pool (the Rust training releases the GIL, so threads scale too), or a Dask
 
 A task receives the flights by pickling (a FlightLog is a handful of numpy
 arrays; nothing is re-simulated or re-read on the workers) and returns its
-rows of the comparison table and the trained estimator.
+rows of the comparison table and the trained estimator. The baselines'
+rows (the filterpy EKF replays among them, with ``fusion``) are one more
+task, run once for all points.
 """
 
 from __future__ import annotations
