@@ -113,7 +113,7 @@ class FilterpyOdometry:
 
                 def jac(x, j=j, k=k):
                     h = np.zeros(N_STATES)
-                    h[V:V + 3] = -x[SD] * k * rot[:, j]
+                    h[V:V + 2] = -x[SD] * k * rot[:2, j]  # the update leaves v_z (Filter::drag_axis)
                     h[W:W + 2] = x[SD] * k * rot[:2, j]
                     h[SD] = -k * self._air(x, rot)[j]
                     h[B + j] = 1.0
@@ -656,3 +656,41 @@ def test_learned_multi_step_training(sim_logs, tmp_path: Path) -> None:
         OdometryEstimator(learned=True, learned_window=0)
     with pytest.raises(ValueError, match="learned_stride"):
         OdometryEstimator(learned=True, learned_stride=1.5)  # type: ignore[arg-type]
+
+
+# -- wind="auto" on real flights ----------------------------------------------------
+def _wind_fits(logs):
+    from snmnn.odometry.fit import fit_dynamics
+
+    calm, windy = (fit_dynamics(logs, wind=w) for w in (False, True))
+    var = 1 - np.sum(windy.residual_std[:2] ** 2) / np.sum(calm.residual_std[:2] ** 2)
+    return var
+
+
+def test_wind_auto_on_hovering_flights_with_per_flight_drag_offsets(crazyflie_files) -> None:
+    # a constant per flight explains ~1 % of the drag residual's variance here but most of
+    # its low-frequency power, which is what an outage integrates: the wind state is on
+    from conftest import CRAZYFLIE_DIR
+    from snmnn.study import load_crazyflie
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        logs = load_crazyflie(CRAZYFLIE_DIR)
+    train, _ = snmnn.split_flights(logs, seed=0)
+    est = OdometryEstimator()
+    est.fit(train, epochs=0, progress=False)
+    assert _wind_fits(train) < 0.05
+    assert est.wind and est.dynamics.extra["wind_gain"] > 0.5
+
+
+def test_wind_auto_off_on_the_fast_blackbird_flight() -> None:
+    pytest.importorskip("h5py")
+    from conftest import DATA_DIR
+
+    path = DATA_DIR / "blackbird" / "clover-yawforward-5ms" / "train" / "data.hdf5"
+    if not path.is_file():
+        pytest.skip(f"Blackbird flight not found at {path}")
+    log = snmnn.load_log(path)
+    est = OdometryEstimator()
+    est.fit([log], epochs=0, progress=False)
+    assert not est.wind and est.dynamics.extra["wind_gain"] < 0.1

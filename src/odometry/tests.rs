@@ -61,14 +61,31 @@ fn fd_jacobian(x: &Vector, f: impl Fn(&Filter) -> f64) -> Vector {
 }
 
 #[test]
-fn drag_jacobian_matches_finite_differences() {
+fn drag_jacobian_matches_finite_differences_except_in_v_z() {
     let x = state();
     let filt = Filter::new(model(), x, cov()).unwrap();
     for j in 0..2 {
         let (_, h) = filt.drag_axis(j, &rot(), 1.3);
-        let fd = fd_jacobian(&x, |f| f.drag_axis(j, &rot(), 1.3).0);
+        let mut fd = fd_jacobian(&x, |f| f.drag_axis(j, &rot(), 1.3).0);
+        // the prediction depends on v_z (the body axis is tilted) ...
+        assert!(fd[V + 2].abs() > 0.01, "{}", fd[V + 2]);
+        // ... but the update leaves it out
+        assert_eq!(h[V + 2], 0.0);
+        fd[V + 2] = 0.0;
         assert_relative_eq!(h, fd, epsilon = 1e-8);
     }
+}
+
+#[test]
+fn drag_update_moves_the_horizontal_velocity_not_v_z() {
+    // uncorrelated prior: only the states in the update's row move
+    let mut filt = Filter::new(model(), state(), Matrix::identity() * 0.1).unwrap();
+    let before = filt.x;
+    filt.update_drag(&Vector3::new(1.5, -0.7, 9.8), &rot(), 1.3)
+        .unwrap();
+    assert!((filt.x[V] - before[V]).abs() > 1e-3);
+    assert!((filt.x[V + 1] - before[V + 1]).abs() > 1e-3);
+    assert_eq!(filt.x[V + 2], before[V + 2]);
 }
 
 #[test]

@@ -257,7 +257,7 @@ int {name}_fuse_imu({name}_state *s, const double f[3], const double q[4], const
         sd = s->x[13];
         pred = -sd * kk * u[j] + s->x[6 + j] + (j == 0 ? {up}_OFF_X : {up}_OFF_Y);
         for (int i = 0; i < {up}_N; i++) hv[i] = 0.0;
-        for (int m = 0; m < 3; m++) hv[3 + m] = -sd * kk * R[3 * m + j];
+        for (int m = 0; m < 2; m++) hv[3 + m] = -sd * kk * R[3 * m + j]; /* not v_z: see drag_axis */
         for (int m = 0; m < 2; m++) hv[11 + m] = sd * kk * R[3 * m + j];
         hv[13] = -kk * u[j];
         hv[6 + j] = 1.0;

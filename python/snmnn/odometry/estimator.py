@@ -56,7 +56,8 @@ STATE_NAMES = ("px", "py", "pz", "vx", "vy", "vz", "bx", "by", "bz", "dx", "dy",
 
 _BOOL_OPTS = ("drag", "thrust", "baro", "tilt", "drag_scale", "thrust_scale", "wind_fit", "velocity_prior")
 #: With ``wind="auto"`` the wind is estimated when a constant wind per training
-#: flight explains at least this fraction of the drag residual's variance.
+#: flight removes at least this fraction of the drag residual's low-frequency
+#: power (the power of the white noise the filter fuses the drag with).
 WIND_AUTO_GAIN = 0.25
 #: The gammas ``gamma="auto"`` chooses from (on held-back training data).
 GAMMA_CANDIDATES: tuple[float, ...] = (0.25, 1.0, 4.0)
@@ -273,6 +274,13 @@ def _vector(name: str, v: Any, n: int) -> np.ndarray:
     return a
 
 
+def _drag_power(dyn: DynamicsFit) -> float:
+    """The drag measurement's noise power summed over body x and y, (m/s^2)^2: the
+    per-sample variance of the white noise with the drag residual's low-frequency
+    power (:func:`~snmnn.odometry.fit.white_std`, each flight's mean kept)."""
+    return float(np.sum(np.square(np.asarray(dyn.model["noise"]["drag"], dtype=np.float64))))
+
+
 class OdometryEstimator(BaseEstimator):
     """IMU + rotor-speed dynamics in one filter (SPEC §11).
 
@@ -287,8 +295,8 @@ class OdometryEstimator(BaseEstimator):
             attitude reference against gravity; prior fitted on training flights).
         wind: estimate a horizontal wind (the drag acts on the air-relative
             velocity); ``"auto"``: when a constant wind fitted per training
-            flight explains at least :data:`WIND_AUTO_GAIN` of the drag
-            residual's variance.
+            flight removes at least :data:`WIND_AUTO_GAIN` of the drag
+            residual's low-frequency power (the part an outage integrates).
         drag_scale, thrust_scale: estimate a scale on the fitted drag / thrust coefficient.
         wind_fit: with the wind state, take the wind's model from the training
             flights: a Gauss-Markov process reverting to their mean wind, with
@@ -575,8 +583,14 @@ class OdometryEstimator(BaseEstimator):
         if self.wind_option == "auto":
             calm = fit_dynamics(train, wind=False, **opts)
             windy = fit_dynamics(train, wind=True, **opts)
-            var0 = float(np.sum(calm.residual_std[:2] ** 2))
-            gain = 1.0 - float(np.sum(windy.residual_std[:2] ** 2)) / var0 if var0 > 0 else 0.0
+            # judged on the low-frequency power, not the per-sample variance: what an
+            # outage integrates is the slow part of the drag error. A per-flight offset
+            # under fast noise is little of the variance but most of that power (the
+            # shared Crazyflie flights: 1 % of the variance, 56-80 % of the power), and
+            # the wind state absorbs it as a wind would (it is a random walk from
+            # zero, updated by the fixes before an outage)
+            power0 = _drag_power(calm)
+            gain = 1.0 - _drag_power(windy) / power0 if power0 > 0 else 0.0
             dyn = windy if gain >= WIND_AUTO_GAIN else calm
             dyn.extra.update(wind_state=gain >= WIND_AUTO_GAIN, wind_gain=gain, wind=windy.extra["wind"])
         else:
