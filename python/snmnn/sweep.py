@@ -142,18 +142,27 @@ KINDS: dict[str, Callable[..., BaseEstimator]] = {"paper": _make_paper, "hybrid"
 
 def _one(train: list[FlightLog], test: list[FlightLog], gamma: float | None, seed: int,
          est_kwargs: dict[str, Any], epochs: int, windows: tuple[float, ...], warmup_s: float,
-         fuse: FusionFn | None, make: Callable[..., BaseEstimator] = _make_paper,
+         fuse: FusionFn | None, rate: float, make: Callable[..., BaseEstimator] = _make_paper,
          kind: str = "SN-MNN") -> tuple[list[Row], BaseEstimator]:
     """One sweep point (runs on a worker): its estimator trained and its rows of the
-    table (the baselines are run once, by :func:`_baselines`)."""
-    est = make(gamma, seed, **est_kwargs)
-    if not isinstance(est, BaseEstimator):
-        raise TypeError(f"sweep: the estimator factory returned a {type(est).__name__}, not an estimator")
+    table on the sweep's clock ``rate`` (the baselines are run once on it, by
+    :func:`_baselines`)."""
+    est = _made(make(gamma, seed, **est_kwargs))
+    if float(est.rate_hz) != rate:
+        raise ValueError(f"sweep: the estimators run at different rates ({rate:g} Hz and "
+                         f"{float(est.rate_hz):g} Hz for gamma={gamma}, seed={seed}); use one rate_hz")
     est.fit(train, epochs=epochs, progress=False)
     name = sweep_name(gamma, seed, kind)
-    comp = _evaluate(train, test, {name: est}, float(est.rate_hz), windows, fuse, warmup_s,
+    comp = _evaluate(train, test, {name: est}, rate, windows, fuse, warmup_s,
                      progress=False, executor=None, baselines=False)
     return comp.rows, est
+
+
+def _made(est: Any) -> BaseEstimator:
+    """``est``, checked to be what an estimator factory must return."""
+    if not isinstance(est, BaseEstimator):
+        raise TypeError(f"sweep: the estimator factory returned a {type(est).__name__}, not an estimator")
+    return est
 
 
 def _baselines(train: list[FlightLog], test: list[FlightLog], rate: float, windows: tuple[float, ...],
@@ -222,10 +231,7 @@ def sweep(train: Sequence[FlightLog], test: Sequence[FlightLog], gammas: Sequenc
     fuse = _resolve_fusion(fusion)
     windows = tuple(float(w) for w in windows)
     # the clock every point's estimator runs on (the baselines run on it once)
-    probe = make(gammas[0], seeds[0], **estimator_options)
-    if not isinstance(probe, BaseEstimator):
-        raise TypeError(f"sweep: the estimator factory returned a {type(probe).__name__}, not an estimator")
-    rate = float(probe.rate_hz)
+    rate = float(_made(make(gammas[0], seeds[0], **estimator_options)).rate_hz)
     own = executor is None
     if own:
         workers = min(len(points), os.cpu_count() or 1)
@@ -238,7 +244,7 @@ def sweep(train: Sequence[FlightLog], test: Sequence[FlightLog], gammas: Sequenc
         bar = tqdm(total=len(points), desc="sweep", unit="point")
     try:
         futures = {executor.submit(_one, train, test, g, s, dict(estimator_options), int(epochs),
-                                   windows, float(warmup_s), fuse, make, kind): (g, s)
+                                   windows, float(warmup_s), fuse, rate, make, kind): (g, s)
                    for g, s in points}
         # the baselines once (with fused rows, their EKF replays would otherwise run again
         # for every point), after the points so that they fill a worker's idle end
@@ -254,11 +260,6 @@ def sweep(train: Sequence[FlightLog], test: Sequence[FlightLog], gammas: Sequenc
             bar.close()
         if own:
             executor.shutdown(wait=True)
-    for g, s in points:
-        est = results[(g, s)][1]
-        if float(est.rate_hz) != rate:
-            raise ValueError(f"sweep: the estimators run at different rates ({rate:g} Hz and "
-                             f"{float(est.rate_hz):g} Hz for gamma={g}, seed={s}); use one rate_hz")
     est_rows = [r for p in points for r in results[p][0]]
     order = {"teacher": 0, "free": 1, "fused": 2}
     rows = sorted(est_rows + base.rows, key=lambda r: order.get(r.mode, 3))
