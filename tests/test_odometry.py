@@ -659,12 +659,13 @@ def test_learned_multi_step_training(sim_logs, tmp_path: Path) -> None:
 
 
 # -- wind="auto" on real flights ----------------------------------------------------
-def _wind_fits(logs):
+def _variance_gain(logs):
+    """The fraction of the drag residual's per-sample variance a constant wind per flight
+    removes (what wind="auto" compared before it judged the low-frequency power)."""
     from snmnn.odometry.fit import fit_dynamics
 
     calm, windy = (fit_dynamics(logs, wind=w) for w in (False, True))
-    var = 1 - np.sum(windy.residual_std[:2] ** 2) / np.sum(calm.residual_std[:2] ** 2)
-    return var
+    return 1 - np.sum(windy.residual_std[:2] ** 2) / np.sum(calm.residual_std[:2] ** 2)
 
 
 def test_wind_auto_on_hovering_flights_with_per_flight_drag_offsets(crazyflie_files) -> None:
@@ -679,7 +680,7 @@ def test_wind_auto_on_hovering_flights_with_per_flight_drag_offsets(crazyflie_fi
     train, _ = snmnn.split_flights(logs, seed=0)
     est = OdometryEstimator()
     est.fit(train, epochs=0, progress=False)
-    assert _wind_fits(train) < 0.05
+    assert _variance_gain(train) < 0.05
     assert est.wind and est.dynamics.extra["wind_gain"] > 0.5
 
 

@@ -126,6 +126,6 @@ def test_mixed_rates_are_refused(flights):
     def make(gamma, seed):
         return snmnn.Estimator(gamma=gamma, seed=seed, hidden=[8], rate_hz=50.0 if gamma else 25.0)
 
-    with pytest.raises(ValueError, match="different rates"):
+    with cf.ThreadPoolExecutor(max_workers=1) as ex, pytest.raises(ValueError, match="different rates"):
         snmnn.sweep(train, test, [1.0, None], estimator=make, epochs=1, windows=(2.0,), progress=False,
-                    executor=cf.ThreadPoolExecutor(max_workers=1))
+                    executor=ex)
