@@ -18,7 +18,7 @@ from snmnn.evaluate import compare
 from snmnn.features import rotation_matrices
 from snmnn.models import load_model
 from snmnn.odometry import N_STATES, OdometryEstimator
-from snmnn.odometry.estimator import GAMMA_CANDIDATES
+from snmnn.odometry.estimator import GAMMA_CANDIDATES, PRIOR_TAU_CANDIDATES
 from snmnn.odometry.fit import GRAVITY, native_streams, rotor_terms, white_std
 from snmnn.odometry.learned import learned_inputs
 
@@ -52,6 +52,8 @@ class FilterpyOdometry:
         self.time = float(self.t[0])
         self.i = 0
         self.last_baro: float | None = None
+        self.anchor: np.ndarray | None = None  # the velocity prior's: the fixes' average over its tau
+        self.since_fix = 0.0
         self.fuse(0)
 
     # -- propagation ---------------------------------------------------------
@@ -87,12 +89,22 @@ class FilterpyOdometry:
         Q[BARO, BARO] = n["baro_rw"] ** 2 * dt
         self.ekf.F, self.ekf.B, self.ekf.Q = F, Bm, Q
         self.ekf.predict(u=np.append(rot @ f - np.array([0.0, 0.0, GRAVITY]), 1.0))
-        # the velocity prior: v_i = 0 with variance s_i^2 / dt
+        self.since_fix += dt
+        # the velocity prior: 0 = v_i + (p_i - a_i) / tau (0 = v_i without an anchor or reversion)
+        # with variance s_i^2 / dt
+        tau_p = n.get("velocity_prior_tau", np.inf)
+        revert = self.anchor is not None and np.isfinite(tau_p)
         for i, sv in enumerate(n.get("velocity_prior", [0.0, 0.0, 0.0])):
             if sv > 0 and dt > 0:
                 h = np.zeros(N_STATES)
                 h[V + i] = 1.0
-                self._scalar(0.0, lambda x, i=i: x[V + i], lambda x, h=h: h, sv**2 / dt)
+                if revert:
+                    h[P + i] = 1.0 / tau_p
+                    a = self.anchor[i]
+                    self._scalar(0.0, lambda x, i=i, a=a: x[V + i] + (x[P + i] - a) / tau_p, lambda x, h=h: h,
+                                 sv**2 / dt)
+                else:
+                    self._scalar(0.0, lambda x, i=i: x[V + i], lambda x, h=h: h, sv**2 / dt)
 
     # -- measurements ----------------------------------------------------------
     def _scalar(self, z: float, hx, jac, r: float) -> None:
@@ -159,6 +171,13 @@ class FilterpyOdometry:
             h = np.zeros(N_STATES)
             h[P + j] = 1.0
             self._scalar(z[j], lambda x, j=j: x[P + j], lambda x, h=h: h, std**2)
+        tau = self.m["noise"].get("velocity_prior_tau", np.inf)
+        z = np.asarray(z, dtype=np.float64)
+        if self.anchor is None or not np.isfinite(tau):
+            self.anchor = z.copy()
+        else:
+            self.anchor = self.anchor + (z - self.anchor) * (1.0 - np.exp(-self.since_fix / tau))
+        self.since_fix = 0.0
 
     def body_velocity(self, z: np.ndarray, cov: np.ndarray) -> None:
         i = self.i
@@ -176,6 +195,7 @@ class FilterpyOdometry:
 
 
 def _every_state_estimator(**kw) -> OdometryEstimator:
+    kw.setdefault("prior_tau", 2.0)  # the velocity prior with reversion (auto may choose none)
     return OdometryEstimator(wind=True, wind_fit=True, drag_scale=True, thrust_scale=True, tilt=True, **kw)
 
 
@@ -224,8 +244,9 @@ def sim_est(sim_logs) -> OdometryEstimator:
 def test_equals_filterpy_on_a_simulated_flight(sim_est, sim_logs) -> None:
     # simulate("random", 30, seed=0): fixes for 10 s, then dead reckoning; baro, wind, scales, body velocity
     model = sim_est._core_model()
-    # the twin covers the fitted Gauss-Markov wind and the velocity prior
+    # the twin covers the fitted Gauss-Markov wind and the velocity prior with its reversion
     assert np.isfinite(model["noise"]["wind_tau"]) and np.all(np.asarray(model["noise"]["velocity_prior"]) > 0)
+    assert model["noise"]["velocity_prior_tau"] == 2.0
     assert np.any(np.asarray(model["wind_mean"]) != 0)
     _compare_with_filterpy(sim_est, sim_logs[0], n_fix=500, body=True)
 
@@ -331,6 +352,70 @@ def test_in_compare_and_beats_imu_only(sim_logs) -> None:
     assert end["odometry"] < end["imu"]
     # the velocity prior fitted on the training flights holds the IMU's drift
     assert end["imu+prior"] < end["imu"]
+
+
+def test_prior_tau_auto_is_chosen_on_folds_of_the_training_data(sim_logs, tmp_path: Path) -> None:
+    est = OdometryEstimator()
+    assert est.prior_tau == "auto"
+    est.fit(sim_logs[1:], progress=False)
+    scores = est.dynamics.extra["prior_tau_scores"]
+    assert set(scores) == {f"{t:g}" for t in PRIOR_TAU_CANDIDATES}
+    best = min(PRIOR_TAU_CANDIDATES, key=lambda t: scores[f"{t:g}"])
+    assert est.prior_tau == best
+    assert est._core_model()["noise"]["velocity_prior_tau"] == best
+    # each finite candidate has its own calibrated prior; no reversion keeps the plain one
+    by_tau = est.dynamics.extra["velocity_prior_by_tau"]
+    assert set(by_tau) == {f"{t:g}" for t in PRIOR_TAU_CANDIDATES if np.isfinite(t)}
+    fixed = OdometryEstimator(prior_tau=float("inf"))
+    fixed.fit(sim_logs[1:], progress=False)
+    assert fixed._core_model()["noise"]["velocity_prior"] == est.dynamics.extra["velocity_prior"]
+    assert "prior_tau_scores" not in fixed.dynamics.extra
+    # the choice survives a save and a load, as do a fixed infinite one
+    for e in (est, fixed):
+        path = tmp_path / "odo.npz"
+        e.save(path)
+        back = OdometryEstimator.load(path)
+        assert back.prior_tau == e.prior_tau and back.config == e.config
+        assert back._core_model() == e._core_model()
+    # a training set too short for a window: no reversion
+    short = [log.slice(log.t[0], log.t[0] + 4.5) for log in sim_logs[1:]]
+    tiny = OdometryEstimator()
+    tiny.fit(short, progress=False)
+    assert tiny.prior_tau == float("inf") and tiny.dynamics.extra["prior_tau_scores"] == {}
+
+
+def test_prior_tau_is_checked() -> None:
+    for bad, exc in (("x", ValueError), (0.0, ValueError), (-1.0, ValueError), (float("nan"), ValueError),
+                     (True, TypeError), ([1.0], TypeError)):
+        with pytest.raises(exc, match="prior_tau"):
+            OdometryEstimator(prior_tau=bad)
+
+
+def test_reverting_prior_holds_the_crazyflie_flights_better_than_holding_still(crazyflie_files) -> None:
+    # trained on 3/5 of the shared hovering flights (split seed 0), 10 s outages on the rest: the
+    # reversion time chosen on folds of the training flights beats holding the last fix, and
+    # the prior without reversion does not
+    from snmnn.evaluate import tile_windows
+    from snmnn.logs import split_flights
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        logs = [snmnn.load_log(p) for p in crazyflie_files]
+    train, test = split_flights(logs, seed=0)
+    ends: dict[str, list[float]] = {"auto": [], "none": [], "hold": []}
+    for key, est in (("auto", OdometryEstimator()), ("none", OdometryEstimator(prior_tau=float("inf")))):
+        est.fit(train, progress=False)
+        if key == "auto":
+            assert np.isfinite(est.prior_tau)
+        for log in test:
+            st = est.stepper(log)
+            for j0, j1 in tile_windows(st.t, 10.0):
+                ends[key].append(float(np.linalg.norm(st.free(j0, j1)[-1] - st.truth[j1])))
+                if key == "auto":
+                    ends["hold"].append(float(np.linalg.norm(st.truth[j0] - st.truth[j1])))
+    mean = {k: float(np.mean(v)) for k, v in ends.items()}
+    assert len(ends["hold"]) >= 5
+    assert mean["auto"] < mean["hold"] < mean["none"], mean
 
 
 def test_save_load_and_pickle(sim_est, sim_logs, tmp_path: Path) -> None:

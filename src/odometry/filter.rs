@@ -24,6 +24,12 @@ pub struct Filter {
     /// Its covariance.
     pub p: Matrix,
     model: Model,
+    /// The velocity prior's anchor: the fixes' average over the prior's
+    /// reversion time (the last fix with an infinite one); None before the
+    /// first fix since the last reset.
+    anchor: Option<Vector3<f64>>,
+    /// Time propagated since the last fix, s.
+    since_fix: f64,
 }
 
 fn check_state(x: &Vector, p: &Matrix) -> Result<()> {
@@ -62,6 +68,8 @@ impl Filter {
             x: x0,
             p: p0,
             model,
+            anchor: None,
+            since_fix: 0.0,
         })
     }
 
@@ -75,7 +83,14 @@ impl Filter {
         check_state(&x0, &p0)?;
         self.x = x0;
         self.p = p0;
+        self.anchor = None;
+        self.since_fix = 0.0;
         Ok(())
+    }
+
+    /// The velocity prior's anchor (None before the first fix since the last reset).
+    pub fn anchor(&self) -> Option<Vector3<f64>> {
+        self.anchor
     }
 
     /// Errors if the state or covariance became non-finite.
@@ -164,6 +179,7 @@ impl Filter {
     /// and attitude `rot` (body -> world) held over the interval.
     pub fn propagate(&mut self, dt: f64, f: &Vector3<f64>, rot: &Matrix3<f64>) {
         let a = self.acceleration(f, rot);
+        self.since_fix += dt;
         for i in 0..3 {
             let v = self.x[V + i];
             self.x[P + i] += v * dt + 0.5 * a[i] * dt * dt;
@@ -227,16 +243,26 @@ impl Filter {
     }
 
     /// Fuses the velocity prior after a propagation over `dt`: on each world
-    /// axis i with a prior, the pseudo-measurement v_i = 0 with variance
-    /// velocity_prior_i^2 / dt (nothing for `dt <= 0`).
+    /// axis i with a prior, the pseudo-measurement 0 = v_i + (p_i - a_i) / tau
+    /// (a: the anchor; 0 = v_i with an infinite tau or before any fix) with
+    /// variance velocity_prior_i^2 / dt (nothing for `dt <= 0`).
     pub fn update_velocity_prior(&mut self, dt: f64) -> Result<()> {
         if dt.is_nan() || dt <= 0.0 {
             return Ok(());
         }
         let prior = self.model.noise.velocity_prior;
+        let tau = self.model.noise.velocity_prior_tau;
+        let anchor = self.anchor.filter(|_| tau.is_finite());
         for (i, &s) in prior.iter().enumerate() {
-            if s > 0.0 {
-                self.update_state(V + i, -self.x[V + i], s * s / dt)?;
+            if s <= 0.0 {
+                continue;
+            }
+            match anchor {
+                Some(a) => {
+                    let y = -(self.x[V + i] + (self.x[P + i] - a[i]) / tau);
+                    self.update_pair(V + i, P + i, 1.0 / tau, y, s * s / dt)?;
+                }
+                None => self.update_state(V + i, -self.x[V + i], s * s / dt)?,
             }
         }
         Ok(())
@@ -262,6 +288,33 @@ impl Filter {
         let mut a = self.p;
         a.ger(-1.0, &k, &hp, 1.0);
         let ah: Vector = a.column(i).into_owned();
+        a.ger(-1.0, &ah, &k, 1.0);
+        a.ger(r, &k, &k, 1.0);
+        self.p = a;
+        Ok(())
+    }
+
+    /// [`Filter::update_scalar`] for h = e_i + c e_j (i != j), without the
+    /// products with h (the same values to rounding).
+    ///
+    /// # Errors
+    /// As [`Filter::update_scalar`].
+    pub fn update_pair(&mut self, i: usize, j: usize, c: f64, y: f64, r: f64) -> Result<()> {
+        let (i, j) = (i.min(N - 1), j.min(N - 1));
+        let ph: Vector = self.p.column(i) + self.p.column(j) * c;
+        let s = ph[i] + c * ph[j] + r;
+        if !(s.is_finite() && s > 0.0 && y.is_finite()) {
+            return Err(Error::Numerical(format!(
+                "odometry update: innovation {y} with variance {s} (must be positive and finite)"
+            )));
+        }
+        let k: Vector = ph / s;
+        self.x += k * y;
+        // (I - k h^T) P (I - k h^T)^T + r k k^T
+        let hp: Vector = (self.p.row(i) + self.p.row(j) * c).transpose();
+        let mut a = self.p;
+        a.ger(-1.0, &k, &hp, 1.0);
+        let ah: Vector = a.column(i) + a.column(j) * c;
         a.ger(-1.0, &ah, &k, 1.0);
         a.ger(r, &k, &k, 1.0);
         self.p = a;
@@ -370,6 +423,13 @@ impl Filter {
         for i in 0..3 {
             self.update_state(P + i, z[i] - self.x[P + i], std * std)?;
         }
+        // the anchor averages the fixes over tau: weight 1 - exp(-dt / tau) for a fix dt after the last
+        let tau = self.model.noise.velocity_prior_tau;
+        self.anchor = Some(match self.anchor {
+            Some(a) if tau.is_finite() => a + (z - a) * (1.0 - (-self.since_fix / tau).exp()),
+            _ => *z,
+        });
+        self.since_fix = 0.0;
         Ok(())
     }
 

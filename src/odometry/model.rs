@@ -74,6 +74,12 @@ pub struct Noise {
     /// velocity_prior_i^2 / dt (the white noise with the low-frequency power
     /// of the training flights' velocity); 0 = none on that axis.
     pub velocity_prior: [f64; 3],
+    /// Reversion time of the velocity prior, s: with an anchor a, the
+    /// average of the position fixes over the last tau (exponentially
+    /// weighted), its pseudo-measurement is 0 = v_i + (p_i - a_i) / tau (a
+    /// vehicle under position control comes back to where it has been);
+    /// infinite, or before any fix: 0 = v_i.
+    pub velocity_prior_tau: f64,
 }
 
 impl Default for Noise {
@@ -91,6 +97,7 @@ impl Default for Noise {
             thrust: 0.5,
             baro: 0.5,
             velocity_prior: [0.0; 3],
+            velocity_prior_tau: f64::INFINITY,
         }
     }
 }
@@ -192,6 +199,15 @@ impl Model {
             ("noise.velocity_prior[2]", n.velocity_prior[2]),
         ] {
             check_non_negative(name, v)?;
+        }
+        if n.velocity_prior_tau.is_nan() || n.velocity_prior_tau <= 0.0 {
+            return Err(Error::invalid(
+                "noise.velocity_prior_tau",
+                format!(
+                    "must be > 0 (infinite: no reversion), got {}",
+                    n.velocity_prior_tau
+                ),
+            ));
         }
         if n.wind_tau.is_nan() || n.wind_tau <= 0.0 {
             return Err(Error::invalid(

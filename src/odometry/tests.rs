@@ -442,6 +442,99 @@ fn velocity_prior_is_a_zero_velocity_measurement() {
 }
 
 #[test]
+fn reverting_prior_pulls_towards_the_averaged_fixes() {
+    let mut m = model();
+    m.noise.velocity_prior = [0.5, 0.0, 0.2];
+    m.noise.velocity_prior_tau = 2.0;
+    let (x, p) = (state(), cov());
+    let dt = 0.01;
+    // before any fix there is no anchor: the plain zero-velocity prior
+    let mut filt = Filter::new(m.clone(), x, p).unwrap();
+    assert!(filt.anchor().is_none());
+    filt.update_velocity_prior(dt).unwrap();
+    let mut plain = m.clone();
+    plain.noise.velocity_prior_tau = f64::INFINITY;
+    let mut want = Filter::new(plain, x, p).unwrap();
+    want.update_velocity_prior(dt).unwrap();
+    assert_eq!(filt.x, want.x);
+    // the first fix is the anchor; one 0.5 s later moves it by 1 - exp(-0.5 / tau) of the way
+    let mut filt = Filter::new(m.clone(), x, p).unwrap();
+    let z0 = Vector3::new(0.3, -1.2, 2.0);
+    filt.update_position(&z0, 0.05).unwrap();
+    assert_eq!(filt.anchor(), Some(z0));
+    let f = Vector3::new(0.1, -0.2, 9.9);
+    for _ in 0..50 {
+        filt.propagate(dt, &f, &rot());
+    }
+    let z1 = Vector3::new(1.3, -1.2, 1.0);
+    filt.update_position(&z1, 0.05).unwrap();
+    let w = 1.0 - (-0.5_f64 / 2.0).exp();
+    let a = filt.anchor().unwrap();
+    assert_relative_eq!(a, z0 + (z1 - z0) * w, epsilon = 1e-12);
+    // the update is the scalar one with h = e_v + e_p / tau, on the axes with a prior
+    let (x1, p1) = (filt.x, filt.p);
+    filt.update_velocity_prior(dt).unwrap();
+    let mut want = filt.clone();
+    want.x = x1;
+    want.p = p1;
+    for (i, s) in [(0usize, 0.5), (2, 0.2)] {
+        let mut h = Vector::zeros();
+        h[V + i] = 1.0;
+        h[P + i] = 0.5;
+        let y = -(want.x[V + i] + (want.x[P + i] - a[i]) / 2.0);
+        want.update_scalar(y, &h, s * s / dt).unwrap();
+    }
+    assert_relative_eq!(filt.x, want.x, epsilon = 1e-14);
+    assert_relative_eq!(filt.p, want.p, epsilon = 1e-14);
+    // a reset forgets the anchor
+    filt.reset(x, p).unwrap();
+    assert!(filt.anchor().is_none());
+}
+
+#[test]
+fn reverting_prior_brings_a_drifting_estimate_back() {
+    // dead reckoning with a biased accelerometer: the prior with reversion ends nearer the fix
+    let f = Vector3::new(0.05, 0.0, 9.80665);
+    let ends: Vec<f64> = [f64::INFINITY, 2.0]
+        .iter()
+        .map(|&tau| {
+            let mut m = model();
+            m.use_drag = false;
+            m.use_thrust = false;
+            m.noise.velocity_prior = [0.05, 0.05, 0.05];
+            m.noise.velocity_prior_tau = tau;
+            let mut x = Vector::zeros();
+            x[SD] = 1.0;
+            x[SC] = 1.0;
+            let mut filt = Filter::new(m, x, Matrix::identity() * 1e-4).unwrap();
+            filt.update_position(&Vector3::zeros(), 0.01).unwrap();
+            for _ in 0..2000 {
+                filt.propagate(0.005, &f, &Matrix3::identity());
+                filt.update_velocity_prior(0.005).unwrap();
+            }
+            filt.x[P].abs()
+        })
+        .collect();
+    assert!(ends[1] < 0.5 * ends[0], "{ends:?}");
+}
+
+#[test]
+fn pair_update_equals_the_general_scalar_update() {
+    let (x, p) = (state(), cov());
+    for (i, j, c) in [(V, P, 0.25), (V + 2, P + 2, -3.0), (0, N - 1, 1.0)] {
+        let mut a = Filter::new(model(), x, p).unwrap();
+        let mut b = Filter::new(model(), x, p).unwrap();
+        let mut h = Vector::zeros();
+        h[i] = 1.0;
+        h[j] = c;
+        a.update_scalar(0.37, &h, 0.05).unwrap();
+        b.update_pair(i, j, c, 0.37, 0.05).unwrap();
+        assert_relative_eq!(a.x, b.x, epsilon = 1e-15);
+        assert_relative_eq!(a.p, b.p, epsilon = 1e-15);
+    }
+}
+
+#[test]
 fn bad_wind_tau_and_velocity_prior_are_named() {
     let mut m = model();
     m.noise.wind_tau = 0.0;
@@ -451,6 +544,12 @@ fn bad_wind_tau_and_velocity_prior_are_named() {
     m.noise.velocity_prior = [0.1, f64::NAN, 0.1];
     let err = Filter::new(m, state(), cov()).unwrap_err().to_string();
     assert!(err.contains("velocity_prior[1]"), "{err}");
+    for tau in [0.0, -1.0, f64::NAN] {
+        let mut m = model();
+        m.noise.velocity_prior_tau = tau;
+        let err = Filter::new(m, state(), cov()).unwrap_err().to_string();
+        assert!(err.contains("velocity_prior_tau"), "{err}");
+    }
     let mut m = model();
     m.wind_mean = [f64::INFINITY, 0.0];
     let err = Filter::new(m, state(), cov()).unwrap_err().to_string();

@@ -37,7 +37,7 @@ const MODEL_KEYS: [&str; 13] = [
     "use_baro",
     "noise",
 ];
-const NOISE_KEYS: [&str; 12] = [
+const NOISE_KEYS: [&str; 13] = [
     "acc",
     "bias_rw",
     "offset_rw",
@@ -50,6 +50,7 @@ const NOISE_KEYS: [&str; 12] = [
     "thrust",
     "baro",
     "velocity_prior",
+    "velocity_prior_tau",
 ];
 
 fn number(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
@@ -102,6 +103,7 @@ fn noise_from(d: &Bound<'_, PyDict>) -> PyResult<Noise> {
             "wind_rw" => n.wind_rw = number(&name, &v)?,
             "wind_tau" => n.wind_tau = number(&name, &v)?,
             "velocity_prior" => n.velocity_prior = numbers::<3>(&name, &v)?,
+            "velocity_prior_tau" => n.velocity_prior_tau = number(&name, &v)?,
             "drag_scale_rw" => n.drag_scale_rw = number(&name, &v)?,
             "thrust_scale_rw" => n.thrust_scale_rw = number(&name, &v)?,
             "baro_rw" => n.baro_rw = number(&name, &v)?,
@@ -196,6 +198,7 @@ fn model_to<'py>(py: Python<'py>, m: &Model) -> PyResult<Bound<'py, PyDict>> {
     nd.set_item("thrust", n.thrust)?;
     nd.set_item("baro", n.baro)?;
     nd.set_item("velocity_prior", n.velocity_prior.to_vec())?;
+    nd.set_item("velocity_prior_tau", n.velocity_prior_tau)?;
     d.set_item("noise", nd)?;
     Ok(d)
 }

@@ -45,7 +45,7 @@ from snmnn.odometry.learned import _vector as pushed_vector
 if TYPE_CHECKING:
     from snmnn.logs import FlightLog
 
-__all__ = ["GAMMA_CANDIDATES", "N_STATES", "STATE_NAMES", "WIND_AUTO_GAIN", "OdometryEstimator",
+__all__ = ["GAMMA_CANDIDATES", "N_STATES", "PRIOR_TAU_CANDIDATES", "STATE_NAMES", "WIND_AUTO_GAIN", "OdometryEstimator",
            "OdometryStepper", "OdometryStream"]
 
 #: Number of filter states.
@@ -61,6 +61,11 @@ _BOOL_OPTS = ("drag", "thrust", "baro", "tilt", "drag_scale", "thrust_scale", "w
 WIND_AUTO_GAIN = 0.25
 #: The gammas ``gamma="auto"`` chooses from (on held-back training data).
 GAMMA_CANDIDATES: tuple[float, ...] = (0.25, 1.0, 4.0)
+#: The velocity prior's reversion times ``prior_tau="auto"`` chooses from, s
+#: (on held-back training data; infinite: no reversion).
+PRIOR_TAU_CANDIDATES: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, float("inf"))
+#: Folds of the training data ``prior_tau="auto"`` scores the candidates on.
+PRIOR_TAU_FOLDS = 4
 _POS_OPTS = ("rate_hz", "fix_std", "velocity_std", "learned_gate")
 _NONNEG_OPTS = ("bias_std", "tilt_std", "wind_std", "scale_std", "bias_rw", "tilt_rw", "wind_rw",
                 "scale_rw", "baro_rw", "smooth_s", "block_s")
@@ -307,6 +312,12 @@ class OdometryEstimator(BaseEstimator):
             (a zero-velocity pseudo-measurement with the low-frequency power of
             their velocity: it holds a hovering vehicle's drift and is weak for
             a fast one).
+        prior_tau: the velocity prior's reversion time, s: its
+            pseudo-measurement becomes 0 = v + (p - a) / tau, a the average of
+            the position fixes over the last tau (a vehicle under position
+            control comes back to where it has been); ``inf``: 0 = v;
+            ``"auto"``: the one of :data:`PRIOR_TAU_CANDIDATES` whose filter
+            dead reckons best on held-back training data (:meth:`fit`).
         fix_std: standard deviation of a position fix (GPS / mocap), m per axis.
         velocity_std: prior std of the initial velocity, m/s.
         bias_std, tilt_std: prior std of the accelerometer bias and world offset
@@ -342,7 +353,7 @@ class OdometryEstimator(BaseEstimator):
     def __init__(self, rate_hz: float = 50.0, drag_model: str = "linear", drag: bool = True,
                  thrust: bool = True, baro: bool = True, tilt: bool = True, wind: bool | str = "auto",
                  drag_scale: bool = True, thrust_scale: bool = True, wind_fit: bool = False,
-                 velocity_prior: bool = True, fix_std: float = 0.02,
+                 velocity_prior: bool = True, prior_tau: float | str = "auto", fix_std: float = 0.02,
                  velocity_std: float = 1.0, bias_std: float = 0.1, tilt_std: float = 0.05,
                  wind_std: float = 1.0, scale_std: float = 0.05, bias_rw: float = 1e-3,
                  tilt_rw: float = 1e-4, wind_rw: float = 0.05, scale_rw: float = 1e-3,
@@ -358,6 +369,14 @@ class OdometryEstimator(BaseEstimator):
         if not (isinstance(wind, (bool, np.bool_)) or wind == "auto"):
             raise TypeError(f"wind: expected a bool or 'auto', got {wind!r}")
         self.wind_option: bool | str = wind if wind == "auto" else bool(wind)
+        if isinstance(prior_tau, str):
+            if prior_tau != "auto":
+                raise ValueError(f"prior_tau: expected a number > 0, inf or 'auto', got {prior_tau!r}")
+        elif isinstance(prior_tau, bool) or not isinstance(prior_tau, (int, float, np.integer, np.floating)):
+            raise TypeError(f"prior_tau: expected a number or 'auto', got {type(prior_tau).__name__}")
+        elif not prior_tau > 0:  # NaN fails too
+            raise ValueError(f"prior_tau: must be > 0 (inf: no reversion), got {prior_tau!r}")
+        self.prior_tau_option: float | str = prior_tau if prior_tau == "auto" else float(prior_tau)
         opts = {k: v for k, v in locals().items() if k in _BOOL_OPTS + _POS_OPTS + _NONNEG_OPTS}
         for name in _BOOL_OPTS:
             if not isinstance(opts[name], (bool, np.bool_)):
@@ -397,6 +416,17 @@ class OdometryEstimator(BaseEstimator):
         self._history: list[float] = []
 
     @property
+    def prior_tau(self) -> float | str:
+        """The velocity prior's reversion time, s (with ``prior_tau="auto"``: the chosen
+        one once fitted, else "auto")."""
+        if self.prior_tau_option != "auto":
+            return self.prior_tau_option
+        if self.dynamics is None:
+            return "auto"
+        tau = self.dynamics.extra.get("velocity_prior_tau")
+        return float("inf") if tau is None else float(tau)
+
+    @property
     def wind(self) -> bool:
         """Whether the filter estimates the wind (``wind="auto"``: decided by :meth:`fit`)."""
         if self.wind_option == "auto":
@@ -432,7 +462,8 @@ class OdometryEstimator(BaseEstimator):
     @property
     def config(self) -> dict[str, Any]:
         """The constructor arguments, as a dict."""
-        out: dict[str, Any] = {"drag_model": self.drag_model, "wind": self.wind_option, "seed": self.seed}
+        out: dict[str, Any] = {"drag_model": self.drag_model, "wind": self.wind_option, "seed": self.seed,
+                               "prior_tau": self.prior_tau_option}
         for name in _BOOL_OPTS + _POS_OPTS + _NONNEG_OPTS:
             out[name] = getattr(self, name)
         lo = self._learned_opts
@@ -524,6 +555,11 @@ class OdometryEstimator(BaseEstimator):
             m["wind_mean"] = [0.0, 0.0]
         prior = self.dynamics.extra.get("velocity_prior") if self.velocity_prior else None
         noise["velocity_prior"] = [float(v) for v in prior] if prior is not None else [0.0, 0.0, 0.0]
+        tau = self.prior_tau
+        noise["velocity_prior_tau"] = float(tau) if prior is not None and tau != "auto" else float("inf")
+        by_tau = self.dynamics.extra.get("velocity_prior_by_tau", {})
+        if prior is not None and f"{noise['velocity_prior_tau']:g}" in by_tau:
+            noise["velocity_prior"] = [float(v) for v in by_tau[f"{noise['velocity_prior_tau']:g}"]]
         m.update(noise=noise, use_drag=self.drag, use_thrust=self.thrust, use_baro=self.baro)
         return m
 
@@ -578,8 +614,31 @@ class OdometryEstimator(BaseEstimator):
         train = as_logs(logs)
         for log in train:
             prepare_log(log, self.rate_hz)  # the same stream checks as every estimator
+        tau_scores: dict[str, float] | None = None
+        if self.velocity_prior and self.prior_tau_option == "auto":
+            tau_scores = self._choose_prior_tau(train)
+        dyn = self._fit_dynamics(train)
+        if tau_scores is not None:
+            best = min(PRIOR_TAU_CANDIDATES, key=lambda v: tau_scores.get(f"{v:g}", np.inf)) if tau_scores \
+                else float("inf")
+            dyn.extra.update(velocity_prior_tau=None if np.isinf(best) else float(best), prior_tau_scores=tau_scores)
+        loss = np.zeros(0)
+        learned = None
+        if self.use_learned:
+            if self.gamma_option == "auto":
+                self._learned_opts["gamma"] = self._choose_gamma(train, epochs, dyn.extra.get("velocity_prior_tau"))
+            learned = LearnedVelocity(**self._learned_opts)
+            loss = learned.fit(train, self.rate_hz, dyn.model["omega_max"], epochs, progress=progress,
+                               callback=callback)
+        self.dynamics, self.learned = dyn, learned
+        self._history = [float(v) for v in loss]
+        return loss
+
+    def _fit_dynamics(self, train: list[FlightLog]) -> DynamicsFit:
+        """The rotor-dynamics fit, with ``wind="auto"`` decided."""
         opts: dict[str, Any] = {"drag_model": self.drag_model, "tilt": self.tilt,
-                                "smooth_s": self.smooth_s, "block_s": self.block_s}
+                                "smooth_s": self.smooth_s, "block_s": self.block_s,
+                                "prior_taus": PRIOR_TAU_CANDIDATES if self.velocity_prior else ()}
         if self.wind_option == "auto":
             calm = fit_dynamics(train, wind=False, **opts)
             windy = fit_dynamics(train, wind=True, **opts)
@@ -596,49 +655,81 @@ class OdometryEstimator(BaseEstimator):
         else:
             dyn = fit_dynamics(train, wind=bool(self.wind_option), **opts)
             dyn.extra["wind_state"] = bool(self.wind_option)
-        loss = np.zeros(0)
-        learned = None
-        if self.use_learned:
-            if self.gamma_option == "auto":
-                self._learned_opts["gamma"] = self._choose_gamma(train, epochs)
-            learned = LearnedVelocity(**self._learned_opts)
-            loss = learned.fit(train, self.rate_hz, dyn.model["omega_max"], epochs, progress=progress,
-                               callback=callback)
-        self.dynamics, self.learned = dyn, learned
-        self._history = [float(v) for v in loss]
-        return loss
+        return dyn
 
-    def _choose_gamma(self, train: list[FlightLog], epochs: int) -> float:
-        """The gamma of :data:`GAMMA_CANDIDATES` with the lowest mean RMSE over outage windows of
-        held-back training data (the learned measurement's holdout: the last flights, or the
-        last part of a single flight), the filter and its network fitted on the rest."""
-        from snmnn.evaluate import tile_windows
-
+    def _held_back(self, train: list[FlightLog]) -> tuple[list[FlightLog], list[FlightLog]]:
+        """(fit part, held-back part) of the training flights: the last ``holdout`` of the
+        flights, or the last part of a single flight."""
         hold = self._learned_opts["holdout"]
         if len(train) > 1:
             n_hold = max(1, round(hold * len(train)))
-            fit_part, held = train[:-n_hold], train[-n_hold:]
-        else:
-            log = train[0]
-            t0, t1 = float(log.t[0]), float(log.t[-1])
-            cut = t0 + (1 - hold) * (t1 - t0)
-            fit_part, held = [log.slice(t0, cut)], [log.slice(cut, t1)]
+            return train[:-n_hold], train[-n_hold:]
+        log = train[0]
+        t0, t1 = float(log.t[0]), float(log.t[-1])
+        cut = t0 + (1 - hold) * (t1 - t0)
+        return [log.slice(t0, cut)], [log.slice(cut, t1)]
+
+    def _held_errors(self, held: list[FlightLog], windows: Sequence[float] = (10.0, 5.0, 2.0)) -> list[float]:
+        """Position RMSE of this (fitted) filter per outage window of the held-back flights:
+        windows of the first length in ``windows`` a flight has room for after a 3 s warm-up
+        (none from a shorter flight)."""
+        from snmnn.evaluate import tile_windows
+
+        errs = []
+        for log in held:
+            st = self.stepper(log)
+            span = float(st.t[-1] - st.t[0])
+            window = next((w for w in windows if span >= 3.0 + w), None)
+            if window is None:
+                continue
+            for j0, j1 in tile_windows(st.t, window):
+                e = st.free(j0, j1) - st.truth[j0 + 1 : j1 + 1]
+                errs.append(float(np.sqrt(np.mean(np.sum(e * e, axis=1)))))
+        return errs
+
+    def _folds(self, train: list[FlightLog]) -> list[tuple[list[FlightLog], list[FlightLog]]]:
+        """:data:`PRIOR_TAU_FOLDS` (fit part, held-back part) splits of the training data: flights
+        i, i + k, ... held back in fold i, or (a single flight) its i-th of k equal parts."""
+        if len(train) > 1:
+            k = min(PRIOR_TAU_FOLDS, len(train))
+            return [([f for j, f in enumerate(train) if j % k != i], train[i::k]) for i in range(k)]
+        log = train[0]
+        t0, t1 = float(log.t[0]), float(log.t[-1])
+        edges = np.linspace(t0, t1, PRIOR_TAU_FOLDS + 1)
+        parts = [log.slice(float(a), float(b)) for a, b in zip(edges[:-1], edges[1:])]
+        return [([p for j, p in enumerate(parts) if j != i], [parts[i]]) for i in range(len(parts))]
+
+    def _choose_prior_tau(self, train: list[FlightLog]) -> dict[str, float]:
+        """Mean window RMSE of each of :data:`PRIOR_TAU_CANDIDATES` over the folds of the
+        training data (:meth:`_folds`; the filter without the learned measurement fitted on
+        each fold's rest, windows of 30 s where a held-back flight has room: the prior acts
+        over long outages); empty when no held-back flight has room for a window."""
+        errs: dict[float, list[float]] = {tau: [] for tau in PRIOR_TAU_CANDIDATES}
+        cfg = dict(self.config)
+        cfg.update(prior_tau=float("inf"), learned=False)
+        for fit_part, held in self._folds(train):
+            est = OdometryEstimator(**cfg)
+            est.fit(fit_part, epochs=0, progress=False)
+            for tau in PRIOR_TAU_CANDIDATES:
+                est.prior_tau_option = tau
+                errs[tau].extend(est._held_errors(held, (30.0, 10.0, 5.0, 2.0)))
+        if not errs[PRIOR_TAU_CANDIDATES[0]]:
+            return {}
+        return {f"{tau:g}": float(np.mean(e)) for tau, e in errs.items()}
+
+    def _choose_gamma(self, train: list[FlightLog], epochs: int, prior_tau: float | None) -> float:
+        """The gamma of :data:`GAMMA_CANDIDATES` with the lowest mean RMSE over outage windows of
+        held-back training data (the learned measurement's holdout, :meth:`_held_back`; :meth:`_held_errors`), the
+        filter (with the velocity prior's reversion time ``prior_tau``, None: inf) and its
+        network fitted on the rest."""
+        fit_part, held = self._held_back(train)
         scores: dict[str, float] = {}
         for g in GAMMA_CANDIDATES:
             cfg = dict(self.config)
-            cfg.update(gamma=g, learned=True)
+            cfg.update(gamma=g, learned=True, prior_tau=float("inf") if prior_tau is None else prior_tau)
             est = OdometryEstimator(**cfg)
             est.fit(fit_part, epochs=epochs, progress=False)
-            errs = []
-            for log in held:
-                st = est.stepper(log)
-                span = float(st.t[-1] - st.t[0])
-                window = next((w for w in (10.0, 5.0, 2.0) if span >= 3.0 + w), None)
-                if window is None:
-                    continue
-                for j0, j1 in tile_windows(st.t, window):
-                    e = st.free(j0, j1) - st.truth[j0 + 1 : j1 + 1]
-                    errs.append(float(np.sqrt(np.mean(np.sum(e * e, axis=1)))))
+            errs = est._held_errors(held)
             if not errs:
                 raise ValueError("gamma='auto': the held-back training data is too short for a 2 s outage "
                                  "window after a 3 s warm-up; give gamma a value")

@@ -195,10 +195,54 @@ def _wind_series(flight: dict[str, Any], fb: np.ndarray, r: np.ndarray, k: tuple
     return np.column_stack([wx, wy])
 
 
+def _averages_at(x: np.ndarray, alpha: float, idx: Sequence[int]) -> np.ndarray:
+    """a_j = a_{j-1} + alpha (x_j - a_{j-1}) from a_0 = x_0, at the increasing indices ``idx``."""
+    out = np.empty(len(idx))
+    a, last = float(x[0]), 0
+    for w, j in enumerate(idx):
+        if j > last:
+            seg = x[last + 1 : j + 1]
+            decay = (1.0 - alpha) ** np.arange(seg.shape[0] - 1, -1, -1)
+            a = (1.0 - alpha) ** seg.shape[0] * a + alpha * float(decay @ seg)
+            last = j
+        out[w] = a
+    return out
+
+
+def reverting_prior(flights: Sequence[dict[str, Any]], tau: float, block_s: float, window_s: float
+                    ) -> list[float]:
+    """The velocity prior's std per world axis (m/s sqrt(s)) for reversion time ``tau``.
+
+    Its pseudo-measurement is 0 = v + (p - a) / tau with white noise, a the
+    average of the fixes over the last tau, frozen when they stop. On
+    windows of ``window_s`` tiled over each training flight, a = the true
+    positions' exponential average over tau up to the window's start; the
+    residual's low-frequency power (:func:`white_std`, each window's mean
+    kept in) is the std.
+    """
+    out = []
+    for axis in range(3):
+        series, dts = [], []
+        for f in flights:
+            n = max(2, round(window_s / f["dt"]))
+            v, p = f["v"][:, axis], f["p"][:, axis]
+            starts = list(range(0, v.shape[0], n))
+            anchors = _averages_at(p, 1.0 - float(np.exp(-f["dt"] / tau)), starts) if np.isfinite(tau) else None
+            for w, j0 in enumerate(starts):
+                r = v[j0 : j0 + n].copy()
+                if anchors is not None:
+                    r += (p[j0 : j0 + n] - anchors[w]) / tau
+                series.append(r)
+                dts.append(f["dt"])
+        out.append(float(white_std(series, dts, block_s, demean=False) * np.sqrt(np.median(dts))))
+    return out
+
+
 def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt: bool = True,
                  wind: bool = False, thrust_kz: bool = True, thrust_kh: bool = True,
                  smooth_s: float = 0.1, block_s: float = 4.0, wind_smooth_s: float = 0.5,
-                 wind_block_s: float = 16.0) -> DynamicsFit:
+                 wind_block_s: float = 16.0, prior_taus: Sequence[float] = (),
+                 prior_window_s: float = 10.0) -> DynamicsFit:
     """Fits the rotor-dynamics model and its noise on training flights (module docstring).
 
     Args:
@@ -213,6 +257,9 @@ def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt:
         block_s: longest block of :func:`white_std`, s.
         wind_smooth_s: width of the moving average on the wind series, s.
         wind_block_s: longest block of the wind's low-frequency power, s.
+        prior_taus: reversion times of the velocity prior to fit its std for
+            (:func:`reverting_prior`; ``extra["velocity_prior_by_tau"]``).
+        prior_window_s: the outage windows of that fit, s.
 
     Returns:
         A :class:`DynamicsFit`.
@@ -237,6 +284,7 @@ def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt:
         a = np.gradient(v, t, axis=0)
         rot = rotation_matrices(s["quat"])  # type: ignore[arg-type]
         flights.append({"t": t, "dt": dt, "acc": s["acc"], "rpm": s["rpm"], "rot": rot, "v": v, "a": a,
+                        "p": s["pos"],
                         "u": np.einsum("nji,nj->ni", rot, v)})
     omega_max = float(getattr(logs[0], "omega_max", 1.0))
     omega_ref = float(np.mean(np.concatenate([np.mean(f["rpm"], axis=1) for f in flights])))
@@ -334,6 +382,8 @@ def fit_dynamics(logs: Sequence[FlightLog], *, drag_model: str = "linear", tilt:
     vel_prior = [float(white_std([f["v"][:, a] for f in flights], dts, block_s, demean=False)
                        * np.sqrt(f_dt)) for a, f_dt in zip(range(3), [dt_all] * 3)]
     extra["velocity_prior"] = vel_prior
+    extra["velocity_prior_by_tau"] = {f"{tau:g}": reverting_prior(flights, tau, block_s, prior_window_s)
+                                      for tau in prior_taus if np.isfinite(tau)}
     c = coefs[2]
     kz = float(c[1]) if thrust_kz else 0.0
     kh = float(c[1 + int(thrust_kz)]) if thrust_kh else 0.0
