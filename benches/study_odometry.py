@@ -20,9 +20,9 @@
   build (``--reference``, a ``python/`` directory; default ``$SNMNN_REFERENCE``),
   alternating subprocesses, min and median of 7.
 
-The Blackbird HDF5 files are read with h5py here (frames per the data's
-README: q_FLU = q * (0, 1, 0, 0), y and z of accelerometer, gyro and thrust
-negated; rotor speeds are four equal speeds from the collective thrust).
+The Blackbird HDF5 files go through :func:`snmnn.logs.load_log` like any other
+log (:mod:`snmnn.logs.blackbird`: FLU body frame, four equal rotor speeds
+carrying the collective thrust).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from snmnn import study
 from snmnn.baselines import Physics, causal_velocity
 from snmnn.demo import DemoConfig, demo_flights
 from snmnn.estimator import prepare_log
-from snmnn.logs import FlightLog, split_flights
+from snmnn.logs import FlightLog, load_log, split_flights
 from snmnn.models import RECOMMENDED_EPOCHS, adaptive_physics
 from snmnn.odometry import OdometryEstimator
 from snmnn.odometry.learned import learned_inputs
@@ -84,32 +84,6 @@ def gamma_sweep() -> list[tuple[str, Callable[[int], Any], bool]]:
 
 
 # -- Blackbird ---------------------------------------------------------------------
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a.T
-    w2, x2, y2, z2 = b.T
-    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], axis=1)
-
-
-def load_blackbird(path: str, hover_rpm: float = 10000.0, omega_max: float = 20000.0) -> FlightLog:
-    """One Blackbird HDF5 flight as a FlightLog (ENU/FLU; rpm = four equal speeds from the thrust:
-    omega = hover_rpm sqrt(|T| / g))."""
-    import h5py
-
-    with h5py.File(path, "r") as f:
-        t = np.asarray(f["ts"][:], dtype=np.float64)
-        tr = np.asarray(f["traj_target"][:], dtype=np.float64)
-        acc = np.asarray(f["accel_calib"][:], dtype=np.float64)
-        gyro = np.asarray(f["gyro_calib"][:], dtype=np.float64)
-        th = np.asarray(f["thrust"][:], dtype=np.float64)
-    q = _qmul(np.column_stack([tr[:, 6], tr[:, 3:6]]), np.tile([0.0, 1.0, 0.0, 0.0], (len(tr), 1)))
-    flu = np.array([1.0, -1.0, -1.0])
-    w = hover_rpm * np.sqrt(np.linalg.norm(th * flu, axis=1) / 9.80665)
-    return FlightLog(t=t - t[0], rpm=np.repeat(w[:, None], 4, axis=1), pos=tr[:, :3], quat=q, acc=acc * flu,
-                     gyro=gyro * flu, omega_max=omega_max,
-                     meta={"source": path, "vehicle": "Blackbird", "thrust_body": th * flu})
-
-
 def _outage_metrics(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     e = pred - truth
     dist = float(np.sum(np.linalg.norm(np.diff(truth, axis=0), axis=1)))
@@ -125,8 +99,8 @@ def _row(name: str, m: dict[str, float]) -> str:
 
 
 def blackbird(epochs: int, seeds: int) -> str:
-    train = load_blackbird(os.path.join(BLACKBIRD, "train", "data.hdf5"))
-    val = load_blackbird(os.path.join(BLACKBIRD, "val", "data.hdf5"))
+    train = load_log(os.path.join(BLACKBIRD, "train", "data.hdf5"))
+    val = load_log(os.path.join(BLACKBIRD, "val", "data.hdf5"))
     rate = 50.0
     res = prepare_log(val, rate)
     t, y = res.t, res.pos

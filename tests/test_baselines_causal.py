@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from snmnn.baselines import causal_velocity
+from snmnn.baselines import causal_velocity, causal_velocity_at
 
 
 class _Log:
@@ -28,3 +28,16 @@ def test_logged_velocity_wins_and_short_logs():
     np.testing.assert_array_equal(causal_velocity(_Log(t, pos, np.ones((2, 3)))), np.ones((2, 3)))
     v = causal_velocity(_Log(t, pos))
     assert v[1, 0] == pytest.approx(10.0) and np.all(v[0] == 0)
+
+
+def test_one_sample_is_the_whole_series_sample():
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.01, 0.03, 200))
+    pos = np.cumsum(rng.normal(size=(200, 3)), axis=0)
+    log = _Log(t, pos)
+    v = causal_velocity(log)
+    for k in (0, 1, 2, 3, 57, 199):
+        np.testing.assert_array_equal(causal_velocity_at(log, k), v[k])
+    np.testing.assert_array_equal(causal_velocity_at(_Log(t, pos, np.ones((200, 3))), 5), np.ones(3))
+    with pytest.raises(IndexError, match="sample 200"):
+        causal_velocity_at(log, 200)

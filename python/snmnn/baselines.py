@@ -36,8 +36,8 @@ from snmnn.features import rotation_matrices
 if TYPE_CHECKING:
     from snmnn.logs import FlightLog
 
-__all__ = ["G", "Physics", "causal_velocity", "constant_velocity", "cv_extrapolation", "hold",
-           "persistence", "velocity"]
+__all__ = ["G", "Physics", "causal_velocity", "causal_velocity_at", "constant_velocity", "cv_extrapolation",
+           "hold", "persistence", "quadratic_velocity", "velocity"]
 
 #: Standard gravity, m/s^2.
 G = 9.80665
@@ -72,6 +72,24 @@ def velocity(log: FlightLog) -> np.ndarray:
                        axis=0)
 
 
+def quadratic_velocity(tt: np.ndarray, pp: np.ndarray) -> np.ndarray:
+    """d/dt at 0 of the least-squares quadratic through the points (tt (M,) s, pp (M, 3) m), M >= 3:
+    p(t) ~ p0 + v t + a t^2 / 2, v the linear coefficient."""
+    design = np.stack([np.ones_like(tt), tt, tt * tt], axis=1)
+    coef, *_ = np.linalg.lstsq(design, pp, rcond=None)
+    return np.asarray(coef[1])
+
+
+def _causal_row(t: np.ndarray, p: np.ndarray, lo: int, i: int) -> np.ndarray:
+    """The velocity of :func:`causal_velocity` at sample i from samples lo..i."""
+    tt = t[lo : i + 1] - t[i]
+    if tt.size >= 3:
+        return quadratic_velocity(tt, p[lo : i + 1])
+    if i > 0:
+        return (p[i] - p[i - 1]) / (t[i] - t[i - 1])
+    return np.zeros(p.shape[1])
+
+
 def causal_velocity(log: FlightLog, window_s: float = 0.2) -> np.ndarray:
     """(N, 3) ENU velocity, m/s, from the past only: ``log.vel`` if the log has
     it (a true or onboard velocity), else the derivative at t_k of a
@@ -89,22 +107,25 @@ def causal_velocity(log: FlightLog, window_s: float = 0.2) -> np.ndarray:
         return np.asarray(vel, dtype=np.float64)
     t = np.asarray(log.t, dtype=np.float64)
     p = np.asarray(log.pos, dtype=np.float64)
-    n = t.shape[0]
     out = np.zeros_like(p)
-    if n < 2:
-        return out
     lo = np.searchsorted(t, t - window_s - 1e-12, side="left")
-    for i in range(n):
-        j = slice(lo[i], i + 1)
-        tt = t[j] - t[i]
-        if tt.size >= 3:
-            # p(t) ~ p0 + v t + a t^2 / 2 about t_k: v is the linear coefficient
-            design = np.stack([np.ones_like(tt), tt, tt * tt], axis=1)
-            coef, *_ = np.linalg.lstsq(design, p[j], rcond=None)
-            out[i] = coef[1]
-        elif i > 0:
-            out[i] = (p[i] - p[i - 1]) / (t[i] - t[i - 1])
+    for i in range(t.shape[0]):
+        out[i] = _causal_row(t, p, int(lo[i]), i)
     return out
+
+
+def causal_velocity_at(log: FlightLog, k: int, window_s: float = 0.2) -> np.ndarray:
+    """(3,) :func:`causal_velocity` at sample ``k`` alone (the same numbers, without the
+    other samples' fits)."""
+    vel = getattr(log, "vel", None)
+    if vel is not None:
+        return np.asarray(vel[k], dtype=np.float64)
+    t = np.asarray(log.t, dtype=np.float64)
+    p = np.asarray(log.pos, dtype=np.float64)
+    if not 0 <= k < t.shape[0]:
+        raise IndexError(f"causal_velocity_at: sample {k} of a log of {t.shape[0]}")
+    lo = int(np.searchsorted(t, t[k] - window_s - 1e-12, side="left"))
+    return _causal_row(t, p, lo, k)
 
 
 def _span(n: int, j0: int, j1: int) -> None:

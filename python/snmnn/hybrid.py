@@ -59,7 +59,7 @@ import numpy as np
 
 from snmnn import _core
 from snmnn import features as featureset
-from snmnn.baselines import Physics, causal_velocity, velocity
+from snmnn.baselines import Physics, causal_velocity, quadratic_velocity, velocity
 from snmnn.contract import BaseEstimator, BaseStepper, Stream, as_logs, check_omega_max, prepare_log
 from snmnn.literals import Norm
 from snmnn.mnn import SNMNN
@@ -204,13 +204,6 @@ class HybridStepper(BaseStepper):
         return out
 
 
-def _quadratic_velocity(tt: np.ndarray, pp: np.ndarray) -> np.ndarray:
-    """d/dt at 0 of the least-squares quadratic through (tt, pp) (as :func:`causal_velocity`)."""
-    design = np.stack([np.ones_like(tt), tt, tt * tt], axis=1)
-    coef, *_ = np.linalg.lstsq(design, pp, rcond=None)
-    return np.asarray(coef[1])
-
-
 class HybridStream(Stream):
     """A :class:`HybridEstimator` fed one sample at a time (the live loop's estimator).
 
@@ -304,7 +297,7 @@ class HybridStream(Stream):
         pts = [(ti, pi) for ti, pi in self._pos_hist if ti >= t - self._VEL_WINDOW_S - 1e-12]
         if len(pts) >= 3:
             tt = np.array([ti - t for ti, _ in pts])
-            return _quadratic_velocity(tt, np.array([pi for _, pi in pts]))
+            return quadratic_velocity(tt, np.array([pi for _, pi in pts]))
         if len(self._pos_hist) >= 2:
             (ta, pa), (tb, pb) = self._pos_hist[-2], self._pos_hist[-1]
             return np.asarray((pb - pa) / (tb - ta))

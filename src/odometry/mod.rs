@@ -51,8 +51,15 @@
 //! position:   z = p                                           (per axis)
 //! barometer:  z = p_z + o
 //! body vel.:  z = R^T v                                        (3, full covariance)
-//! velocity prior: 0 = v_i, variance s_i^2 / dt after each propagation over dt
+//! velocity prior: 0 = v_i + (p_i - a_i) / tau, variance s_i^2 / dt after each
+//!                 propagation over dt (0 = v_i for an infinite tau or before any fix)
 //! ```
+//!
+//! The prior's anchor a is the position fixes' exponentially weighted average
+//! over the last tau (`Noise::velocity_prior_tau`; a fix dt after the last one
+//! weighs 1 - exp(-dt / tau)); it stays where it is while no fix comes, so a
+//! vehicle that flies around a place under position control is pulled back
+//! towards it during an outage.
 //!
 //! S = sum_i (omega_i / omega_max)^2; k_j, c, k_z, k_h and the model offsets
 //! o_j are fitted on training flights (Python side). Every update is a

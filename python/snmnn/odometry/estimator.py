@@ -4,7 +4,8 @@ The filter (Rust core, ``snmnn._core.Odometry``; the model is documented in
 ``src/odometry/mod.rs`` and in :mod:`snmnn.odometry`) propagates every native
 IMU sample of a log and fuses at each the rotor-drag and thrust models (and
 the barometer when the log has one), and after each propagation the velocity
-prior fitted on the training flights. The estimator contract works on the log
+prior fitted on the training flights (0 = v + (p - a) / tau, a the fixes'
+average over tau; tau chosen on folds of the training flights). The estimator contract works on the log
 resampled to ``rate_hz`` (:func:`snmnn.estimator.prepare_log`, so a stepper's
 ``t`` and ``truth`` are the baselines' in :func:`snmnn.evaluate.compare`):
 
@@ -28,6 +29,7 @@ covariance the filter has grown during the outage.
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -36,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from snmnn import _core
-from snmnn.baselines import causal_velocity
+from snmnn.baselines import causal_velocity_at
 from snmnn.contract import BaseEstimator, BaseStepper, Stream, as_logs, prepare_log
 from snmnn.odometry.fit import DynamicsFit, fit_dynamics, native_streams
 from snmnn.odometry.learned import INPUT_GROUPS, LearnedStream, LearnedVelocity
@@ -90,7 +92,7 @@ class OdometryStepper(BaseStepper):
             pos = s["pos"]
             assert pos is not None
             baro = baro - (baro[0] - pos[0, 2])  # aligned at the start, where the position is known
-        self._x0, self._p0 = estimator._initial_state(self.truth[0], causal_velocity(self.log)[0],
+        self._x0, self._p0 = estimator._initial_state(self.truth[0], causal_velocity_at(self.log, 0),
                                                       baro is not None)
         self._core = _core.Odometry(estimator._core_model(), s["t"], s["acc"], s["quat"], s["rpm"],  # type: ignore[arg-type]
                                     baro, self._x0, self._p0)
@@ -555,8 +557,9 @@ class OdometryEstimator(BaseEstimator):
             m["wind_mean"] = [0.0, 0.0]
         prior = self.dynamics.extra.get("velocity_prior") if self.velocity_prior else None
         noise["velocity_prior"] = [float(v) for v in prior] if prior is not None else [0.0, 0.0, 0.0]
-        tau = self.prior_tau
-        noise["velocity_prior_tau"] = float(tau) if prior is not None and tau != "auto" else float("inf")
+        prior_tau = self.prior_tau
+        noise["velocity_prior_tau"] = (float(prior_tau) if prior is not None and prior_tau != "auto"
+                                       else float("inf"))
         by_tau = self.dynamics.extra.get("velocity_prior_by_tau", {})
         if prior is not None and f"{noise['velocity_prior_tau']:g}" in by_tau:
             noise["velocity_prior"] = [float(v) for v in by_tau[f"{noise['velocity_prior_tau']:g}"]]
@@ -696,7 +699,7 @@ class OdometryEstimator(BaseEstimator):
         log = train[0]
         t0, t1 = float(log.t[0]), float(log.t[-1])
         edges = np.linspace(t0, t1, PRIOR_TAU_FOLDS + 1)
-        parts = [log.slice(float(a), float(b)) for a, b in zip(edges[:-1], edges[1:])]
+        parts = [log.slice(float(a), float(b)) for a, b in itertools.pairwise(edges)]
         return [([p for j, p in enumerate(parts) if j != i], [parts[i]]) for i in range(len(parts))]
 
     def _choose_prior_tau(self, train: list[FlightLog]) -> dict[str, float]:

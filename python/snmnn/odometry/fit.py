@@ -175,9 +175,12 @@ class DynamicsFit:
 
 
 def _lstsq(a: np.ndarray, b: np.ndarray, what: str) -> np.ndarray:
-    if a.shape[0] < a.shape[1] or np.linalg.matrix_rank(a) < a.shape[1]:
+    # lstsq's rank (rcond=None) uses matrix_rank's tolerance, sigma_max max(M, N) eps: one SVD, not two
+    rank = 0
+    if a.shape[0] >= a.shape[1]:
+        coef, _, rank, _ = np.linalg.lstsq(a, b, rcond=None)
+    if rank < a.shape[1]:
         raise ValueError(f"odometry fit: degenerate {what} regression (too few samples or no motion)")
-    coef, *_ = np.linalg.lstsq(a, b, rcond=None)
     return np.asarray(coef)
 
 
