@@ -297,9 +297,42 @@ def simulated(epochs: int, seeds: int) -> str:
     logs = demo_flights(DemoConfig())
     comps = [study.run(tr, te, _configs(epochs, False), s, windows=(2.0, 10.0, 60.0))
              for s, (tr, te) in ((s, split_flights(logs, seed=s)) for s in range(seeds))]
-    return _window_table(comps, (2.0, 10.0, 60.0),
-                         f"### Simulated demo flights ({len(logs)} x {DemoConfig().duration_s:g} s), 3:2, {seeds} "
-                         "seeds")
+    table = _window_table(comps, (2.0, 10.0, 60.0),
+                          f"### Simulated demo flights ({len(logs)} x {DemoConfig().duration_s:g} s), 3:2, {seeds} "
+                          "seeds")
+    return table + "\n" + _imu_oracle([te for _, te in (split_flights(logs, seed=s) for s in range(seeds))],
+                                      (2.0, 10.0, 60.0))
+
+
+def _imu_oracle(tests: Sequence[Sequence[FlightLog]], windows: Sequence[float]) -> str:
+    """What the simulated IMU alone holds given what no filter knows: the accelerometer's true
+    bias, the true velocity and position at the outage start (the reported attitude, as the
+    filter gets it). Not an estimator: a bound on what the IMU contributes."""
+    from snmnn.evaluate import tile_windows
+    from snmnn.frames import rotation_matrices
+
+    cells = []
+    for w in windows:
+        per_split = []
+        for te in tests:
+            ends = []
+            for lg in te:
+                truth = lg.meta["truth"]
+                a = (np.einsum("nij,nj->ni", rotation_matrices(lg.quat), lg.acc - truth["acc_bias"])
+                     - np.array([0.0, 0.0, 9.80665]))
+                for j0, j1 in tile_windows(lg.t, w):
+                    p, v = lg.pos[j0].copy(), lg.vel[j0].copy()
+                    for k in range(j0, j1):
+                        dt = lg.t[k + 1] - lg.t[k]
+                        p, v = p + v * dt + 0.5 * a[k] * dt * dt, v + a[k] * dt
+                    ends.append(float(np.linalg.norm(p - lg.pos[j1])))
+            per_split.append(float(np.mean(ends)))
+        cells.append(f"{np.mean(per_split):.3f} ± {np.std(per_split):.3f}")
+    return ("### Simulated demo flights: the IMU alone with the true bias and the true start velocity "
+            "(a bound, not an estimator)\n\n"
+            "| integration of the logged IMU (reported attitude, true accelerometer bias, true position and "
+            "velocity at the outage start) | " + " | ".join(f"{w:g} s end (m)" for w in windows) + " |\n"
+            "|---|" + "---|" * len(windows) + "\n| the same windows as above | " + " | ".join(cells) + " |\n")
 
 
 _COST_SNIPPET = r"""
