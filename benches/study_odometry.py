@@ -73,6 +73,8 @@ def ablation() -> list[tuple[str, Callable[[int], Any], bool]]:
                                                                           thrust_scale=False, seed=s), False),
         ("odometry: rotor drag model", lambda s: OdometryEstimator(drag_model="rotor", seed=s), False),
         ("odometry: + SN-MNN (gamma auto, the default)", lambda s: OdometryEstimator(learned=True, seed=s), True),
+        ("odometry: + SN-MNN where held-back training data says it helps (learned='auto', gamma auto)",
+         lambda s: OdometryEstimator(learned="auto", seed=s), True),
         ("odometry: + SN-MNN gamma=4, multi-step training (TBPTT, window 50, stride 2)",
          lambda s: OdometryEstimator(learned=True, gamma=4.0, learned_loss="multi-step", seed=s), True),
     ]
@@ -120,22 +122,22 @@ def blackbird(epochs: int, seeds: int) -> str:
     lines.append(_row(PHYSICS_ROW, _outage_metrics(rec.stepper(val).free(j0), y[j0 + 1:])))
     results: dict[str, list[dict[str, float]]] = {}
     for name, make, learned in ablation() + gamma_sweep():
-        runs = []
+        runs, choices = [], []
         for s in range(seeds if learned else 1):
             est = make(s)
             est.fit([train], epochs=epochs, progress=False)
             runs.append(_outage_metrics(est.stepper(val).free(j0), y[j0 + 1:]))
-            if getattr(est, "gamma_option", None) == "auto" and est.use_learned:
-                runs[-1]["gamma"] = float(est.gamma)
+            if getattr(est, "learned_option", None) == "auto" or getattr(est, "gamma_option", None) == "auto":
+                choices.append(f"{est.gamma:g}" if est.use_learned else "off (no network)")
         results[name] = runs
-        m = {k: float(np.mean([r[k] for r in runs])) for k in runs[0] if k != "gamma"}
+        m = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
         label = name if len(runs) == 1 else f"{name} [mean of {len(runs)} seeds]"
         lines.append(_row(label, m))
         if len(runs) > 1:
             per_seed = ", ".join(f"{r['rmse']:.3f}" for r in runs)
             lines[-1] += f" (RMSE per seed: {per_seed})"
-            if "gamma" in runs[0]:
-                lines[-1] += " (gamma chosen per seed: " + ", ".join(f"{r['gamma']:g}" for r in runs) + ")"
+            if choices and learned:
+                lines[-1] += " (gamma chosen per seed: " + ", ".join(choices) + ")"
     lines.append("\nReference (Cioffi et al., RA-L 2023, on the held-out third flight, not available here): "
                  "0.49 m RMSE over 30 s / 82 m (0.6 %).\n")
     lines.append(_blackbird_windows(train, val, epochs))

@@ -525,6 +525,62 @@ def test_gamma_auto_is_chosen_on_held_back_training_data(sim_logs, tmp_path: Pat
     assert back.gamma == best and back.gamma_scores == est.gamma_scores and back.config["gamma"] == "auto"
 
 
+@pytest.mark.parametrize("network_wins", [True, False])
+def test_learned_auto_keeps_the_network_only_where_it_helps(sim_logs, tmp_path: Path, monkeypatch,
+                                                            network_wins: bool) -> None:
+    # the held-back scores decided here, so that both outcomes are exercised; the rule itself
+    # (lowest mean held-back RMSE, the filter without a network among the candidates) is the code's
+    real = OdometryEstimator._held_errors
+
+    def held(self, logs, windows=(10.0, 5.0, 2.0)):
+        errs = real(self, logs, windows)
+        assert errs
+        return [1.0 if (self.learned is None) == network_wins else 0.5] * len(errs)
+
+    monkeypatch.setattr(OdometryEstimator, "_held_errors", held)
+    est = OdometryEstimator(learned="auto", gamma=2.0, hidden=[8], seed=0, prior_tau=float("inf"))
+    assert est.use_learned and est.config["learned"] == "auto"
+    est.fit(sim_logs[1:], epochs=2, progress=False)
+    assert set(est.gamma_scores) == {"2", "off"}
+    assert est.use_learned is network_wins and est.has_network is network_wins
+    assert (est.learned is not None) is network_wins and est.dynamics.extra["learned_used"] is network_wins
+    log = sim_logs[0]
+    pred = est.predict(log, "free", 5.0).pos
+    assert np.all(np.isfinite(pred))
+    if network_wins:
+        assert est.gamma == 2.0 and est.lipschitz_bound() <= 2.0 * (1 + 1e-3)
+    else:
+        assert est.gamma is None
+        with pytest.raises(AttributeError, match="left the network out"):
+            est.lipschitz_bound()
+        # without the network it is the filter without one, bit for bit
+        plain = OdometryEstimator(hidden=[8], seed=0, prior_tau=float("inf"))
+        plain.fit(sim_logs[1:], progress=False)
+        np.testing.assert_array_equal(pred, plain.predict(log, "free", 5.0).pos)
+    est.save(tmp_path / "auto.snmnn")
+    back = load_model(tmp_path / "auto.snmnn")
+    assert back.use_learned is network_wins and back.gamma_scores == est.gamma_scores
+    np.testing.assert_array_equal(back.predict(log, "free", 5.0).pos, pred)
+    assert back.stream() is not None
+
+
+def test_learned_auto_with_gamma_auto_scores_every_candidate_and_none(sim_logs) -> None:
+    est = OdometryEstimator(learned="auto", hidden=[8], seed=0, prior_tau=float("inf"))
+    est.fit(sim_logs[1:], epochs=2, progress=False)
+    assert set(est.gamma_scores) == {f"{g:g}" for g in GAMMA_CANDIDATES} | {"off"}
+    best = min(GAMMA_CANDIDATES, key=lambda g: est.gamma_scores[f"{g:g}"])
+    assert est.use_learned is (est.gamma_scores[f"{best:g}"] < est.gamma_scores["off"])
+    if est.use_learned:
+        assert est.gamma == best
+
+
+def test_learned_option_is_checked() -> None:
+    with pytest.raises(ValueError, match="learned"):
+        OdometryEstimator(learned="sometimes")
+    with pytest.raises(TypeError, match="learned"):
+        OdometryEstimator(learned=1.0)
+
+
 def test_out_of_range_rotor_speeds_move_the_measurement_at_most_gamma_times(learned_est, sim_logs) -> None:
     lv = learned_est.learned
     assert lv is not None and lv.x_scaler is not None

@@ -68,6 +68,13 @@ GAMMA_CANDIDATES: tuple[float, ...] = (0.25, 1.0, 4.0)
 PRIOR_TAU_CANDIDATES: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, float("inf"))
 #: Folds of the training data ``prior_tau="auto"`` scores the candidates on.
 PRIOR_TAU_FOLDS = 4
+
+
+def _gamma_key(gamma: float | None) -> str:
+    """The key of a gamma in ``gamma_scores`` ("None": the plain MNN)."""
+    return "None" if gamma is None else f"{gamma:g}"
+
+
 _POS_OPTS = ("rate_hz", "fix_std", "velocity_std", "learned_gate")
 _NONNEG_OPTS = ("bias_std", "tilt_std", "wind_std", "scale_std", "bias_rw", "tilt_rw", "wind_rw",
                 "scale_rw", "baro_rw", "smooth_s", "block_s")
@@ -328,7 +335,13 @@ class OdometryEstimator(BaseEstimator):
         bias_rw, tilt_rw: random walks, m/s^2/sqrt(s); wind_rw m/s/sqrt(s);
             scale_rw 1/sqrt(s); baro_rw m/sqrt(s).
         smooth_s, block_s: of the fit (:func:`snmnn.odometry.fit.fit_dynamics`).
-        learned: add the learned body-velocity measurement (:mod:`snmnn.odometry.learned`).
+        learned: add the learned body-velocity measurement (:mod:`snmnn.odometry.learned`);
+            ``"auto"``: add it only where it helps: its filter (gamma chosen as
+            ``gamma`` says) is scored on held-back training data beside the
+            same filter without it, and the network is kept only when its
+            score is lower (``gamma_scores["off"]``; ``use_learned`` tells
+            after :meth:`fit`): a fused measurement must not make the filter
+            worse than it is without it.
         gamma: its Lipschitz bound in standardised units (None: the plain MNN);
             ``"auto"``: the one of :data:`GAMMA_CANDIDATES` whose filter dead
             reckons best on held-back training data (:meth:`fit`).
@@ -360,7 +373,7 @@ class OdometryEstimator(BaseEstimator):
                  wind_std: float = 1.0, scale_std: float = 0.05, bias_rw: float = 1e-3,
                  tilt_rw: float = 1e-4, wind_rw: float = 0.05, scale_rw: float = 1e-3,
                  baro_rw: float = 1e-2, smooth_s: float = 0.1, block_s: float = 4.0,
-                 learned: bool = False, gamma: float | str | None = "auto", hidden: Sequence[int] = (32,),
+                 learned: bool | str = False, gamma: float | str | None = "auto", hidden: Sequence[int] = (32,),
                  learned_inputs: Sequence[str] = tuple(INPUT_GROUPS), lr: float = 1e-3,
                  lr_memory: float = 1e-4, holdout: float = 0.25, learned_gate: float = 5.0,
                  learned_output_memory: bool = False, learned_loss: str = "one-step",
@@ -396,9 +409,12 @@ class OdometryEstimator(BaseEstimator):
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
             raise TypeError(f"seed: expected an int, got {type(seed).__name__}")
         self.seed = int(seed)
-        if not isinstance(learned, (bool, np.bool_)):
-            raise TypeError(f"learned: expected a bool, got {type(learned).__name__}")
-        self.use_learned = bool(learned)
+        if isinstance(learned, str):
+            if learned != "auto":
+                raise ValueError(f"learned: expected a bool or 'auto', got {learned!r}")
+        elif not isinstance(learned, (bool, np.bool_)):
+            raise TypeError(f"learned: expected a bool or 'auto', got {type(learned).__name__}")
+        self.learned_option: bool | str = learned if learned == "auto" else bool(learned)
         if isinstance(gamma, str) and gamma != "auto":
             raise ValueError(f"gamma: expected a number, None or 'auto', got {gamma!r}")
         self.gamma_option: float | str | None = gamma if gamma == "auto" or gamma is None else float(gamma)
@@ -469,7 +485,7 @@ class OdometryEstimator(BaseEstimator):
         for name in _BOOL_OPTS + _POS_OPTS + _NONNEG_OPTS:
             out[name] = getattr(self, name)
         lo = self._learned_opts
-        out.update(learned=self.use_learned, gamma=self.gamma_option, hidden=list(lo["hidden"]),
+        out.update(learned=self.learned_option, gamma=self.gamma_option, hidden=list(lo["hidden"]),
                    learned_inputs=list(lo["groups"]), lr=lo["lr"], lr_memory=lo["lr_memory"],
                    holdout=lo["holdout"], learned_output_memory=lo["output_memory"],
                    learned_loss=lo["loss"], learned_window=lo["window"], learned_stride=lo["stride"])
@@ -486,8 +502,18 @@ class OdometryEstimator(BaseEstimator):
         return list(self._history)
 
     @property
+    def use_learned(self) -> bool:
+        """Whether the filter fuses a learned measurement: ``learned=True``; with
+        ``learned="auto"``, whether :meth:`fit` kept it (True before fitting: it may)."""
+        if self.learned_option != "auto":
+            return bool(self.learned_option)
+        if self.dynamics is None:
+            return True
+        return bool(self.dynamics.extra.get("learned_used", True))
+
+    @property
     def has_network(self) -> bool:
-        """Whether the filter fuses a learned measurement (``learned=True``)."""
+        """Whether the filter fuses a learned measurement (:attr:`use_learned`)."""
         return self.use_learned
 
     @property
@@ -509,12 +535,15 @@ class OdometryEstimator(BaseEstimator):
         """The learned measurement's Lipschitz bound in standardised units (exact singular values).
 
         Raises:
-            AttributeError: this configuration has no network (``learned=False``).
+            AttributeError: this configuration has no network (``learned=False``, or
+                ``learned="auto"`` and the fit left it out).
             RuntimeError: not fitted.
         """
         if not self.use_learned:
-            raise AttributeError("OdometryEstimator(learned=False): this configuration has no network, so "
-                                 "no Lipschitz bound")
+            why = ("the fit left the network out: it did worse than none on held-back training data "
+                   f"(gamma_scores {self.gamma_scores})" if self.learned_option == "auto"
+                   else "this configuration has no network")
+            raise AttributeError(f"OdometryEstimator(learned={self.learned_option!r}): {why}, so no Lipschitz bound")
         if self.learned is None:
             raise RuntimeError("OdometryEstimator is not fitted; call fit(logs) first")
         return float(self.learned.net.lipschitz_bound())
@@ -627,9 +656,14 @@ class OdometryEstimator(BaseEstimator):
             dyn.extra.update(velocity_prior_tau=None if np.isinf(best) else float(best), prior_tau_scores=tau_scores)
         loss = np.zeros(0)
         learned = None
-        if self.use_learned:
-            if self.gamma_option == "auto":
-                self._learned_opts["gamma"] = self._choose_gamma(train, epochs, dyn.extra.get("velocity_prior_tau"))
+        use = self.learned_option is not False
+        if use and (self.gamma_option == "auto" or self.learned_option == "auto"):
+            gamma, use = self._choose_gamma(train, epochs, dyn.extra.get("velocity_prior_tau"),
+                                            with_off=self.learned_option == "auto")
+            self._learned_opts["gamma"] = gamma
+        if self.learned_option == "auto":
+            dyn.extra["learned_used"] = use
+        if use:
             learned = LearnedVelocity(**self._learned_opts)
             loss = learned.fit(train, self.rate_hz, dyn.model["omega_max"], epochs, progress=progress,
                                callback=callback)
@@ -720,25 +754,38 @@ class OdometryEstimator(BaseEstimator):
             return {}
         return {f"{tau:g}": float(np.mean(e)) for tau, e in errs.items()}
 
-    def _choose_gamma(self, train: list[FlightLog], epochs: int, prior_tau: float | None) -> float:
-        """The gamma of :data:`GAMMA_CANDIDATES` with the lowest mean RMSE over outage windows of
-        held-back training data (the learned measurement's holdout, :meth:`_held_back`; :meth:`_held_errors`), the
-        filter (with the velocity prior's reversion time ``prior_tau``, None: inf) and its
-        network fitted on the rest."""
+    def _choose_gamma(self, train: list[FlightLog], epochs: int, prior_tau: float | None,
+                      with_off: bool = False) -> tuple[float | None, bool]:
+        """(gamma, keep the network): the gamma of :data:`GAMMA_CANDIDATES` (with
+        ``gamma="auto"``; else the given one) with the lowest mean RMSE over outage windows of
+        held-back training data (the learned measurement's holdout, :meth:`_held_back`;
+        :meth:`_held_errors`), the filter (with the velocity prior's reversion time
+        ``prior_tau``, None: inf) and its network fitted on the rest. With ``with_off`` the
+        same filter without a network is scored on the same windows (``"off"``), and the
+        network is kept only when its score is lower."""
         fit_part, held = self._held_back(train)
+        what = "gamma='auto'" if self.gamma_option == "auto" else "learned='auto'"
+        fixed = self.gamma_option
+        candidates: tuple[float | None, ...] = (GAMMA_CANDIDATES if fixed == "auto" or isinstance(fixed, str)
+                                                else (fixed,))
+        tau = float("inf") if prior_tau is None else prior_tau
         scores: dict[str, float] = {}
-        for g in GAMMA_CANDIDATES:
+        runs: list[tuple[str, dict[str, Any]]] = [(_gamma_key(g), {"gamma": g, "learned": True}) for g in candidates]
+        if with_off:
+            runs.append(("off", {"learned": False}))
+        for key, opts in runs:
             cfg = dict(self.config)
-            cfg.update(gamma=g, learned=True, prior_tau=float("inf") if prior_tau is None else prior_tau)
+            cfg.update(opts, prior_tau=tau)
             est = OdometryEstimator(**cfg)
-            est.fit(fit_part, epochs=epochs, progress=False)
+            est.fit(fit_part, epochs=epochs if opts["learned"] else 0, progress=False)
             errs = est._held_errors(held)
             if not errs:
-                raise ValueError("gamma='auto': the held-back training data is too short for a 2 s outage "
-                                 "window after a 3 s warm-up; give gamma a value")
-            scores[f"{g:g}"] = float(np.mean(errs))
+                raise ValueError(f"{what}: the held-back training data is too short for a 2 s outage "
+                                 "window after a 3 s warm-up; give gamma a value and learned=True")
+            scores[key] = float(np.mean(errs))
         self.gamma_scores = scores
-        return float(min(GAMMA_CANDIDATES, key=lambda g: scores[f"{g:g}"]))
+        best = min(candidates, key=lambda g: scores[_gamma_key(g)])
+        return best, not with_off or scores[_gamma_key(best)] < scores["off"]
 
     # -- inference -------------------------------------------------------------------
     def stepper(self, log: FlightLog) -> OdometryStepper:
@@ -835,11 +882,11 @@ class OdometryEstimator(BaseEstimator):
                 est.dynamics = DynamicsFit(model=model, n_samples=int(dyn["n_samples"]),
                                            extra=dict(dyn.get("extra", {})), **vals)
                 est._core_model_check()
+                est.gamma_scores = {str(k): float(v) for k, v in meta.get("gamma_scores", {}).items()}
                 if est.use_learned:
                     la = {k[8:]: v for k, v in arrays.items() if k.startswith("learned.")}
                     est.learned = LearnedVelocity.from_state(dict(meta["learned"]), la, source)
                     est._learned_opts["gamma"] = est.learned.gamma
-                    est.gamma_scores = {str(k): float(v) for k, v in meta.get("gamma_scores", {}).items()}
                     if est.learned.cov is None:
                         raise ValueError("the learned measurement has no covariance")
         except (KeyError, TypeError, ValueError) as exc:
