@@ -741,15 +741,26 @@ class OdometryEstimator(BaseEstimator):
         training data (:meth:`_folds`; the filter without the learned measurement fitted on
         each fold's rest, windows of 30 s where a held-back flight has room: the prior acts
         over long outages); empty when no held-back flight has room for a window."""
-        errs: dict[float, list[float]] = {tau: [] for tau in PRIOR_TAU_CANDIDATES}
+        from concurrent.futures import ThreadPoolExecutor
+
         cfg = dict(self.config)
         cfg.update(prior_tau=float("inf"), learned=False)
-        for fit_part, held in self._folds(train):
+
+        def fold(part: tuple[list[FlightLog], list[FlightLog]]) -> dict[float, list[float]]:
+            fit_part, held = part
             est = OdometryEstimator(**cfg)
             est.fit(fit_part, epochs=0, progress=False)
+            out = {}
             for tau in PRIOR_TAU_CANDIDATES:
                 est.prior_tau_option = tau
-                errs[tau].extend(est._held_errors(held, (30.0, 10.0, 5.0, 2.0)))
+                out[tau] = est._held_errors(held, (30.0, 10.0, 5.0, 2.0))
+            return out
+
+        # the folds are independent (their own estimators; the core filter releases the GIL):
+        # two threads, the results in fold order, so the scores are those of a serial loop
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            per_fold = list(pool.map(fold, self._folds(train)))
+        errs = {tau: [e for f in per_fold for e in f[tau]] for tau in PRIOR_TAU_CANDIDATES}
         if not errs[PRIOR_TAU_CANDIDATES[0]]:
             return {}
         return {f"{tau:g}": float(np.mean(e)) for tau, e in errs.items()}
