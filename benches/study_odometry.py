@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 from snmnn import study
-from snmnn.baselines import Physics, causal_velocity
+from snmnn.baselines import G, Physics, causal_velocity
 from snmnn.demo import DemoConfig, demo_flights
 from snmnn.estimator import prepare_log
 from snmnn.logs import FlightLog, load_log, split_flights
@@ -127,7 +127,7 @@ def blackbird(epochs: int, seeds: int) -> str:
             est = make(s)
             est.fit([train], epochs=epochs, progress=False)
             runs.append(_outage_metrics(est.stepper(val).free(j0), y[j0 + 1:]))
-            if getattr(est, "learned_option", None) == "auto" or getattr(est, "gamma_option", None) == "auto":
+            if learned and "auto" in (getattr(est, "learned_option", None), getattr(est, "gamma_option", None)):
                 choices.append(f"{est.gamma:g}" if est.use_learned else "off (no network)")
         results[name] = runs
         m = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
@@ -136,7 +136,7 @@ def blackbird(epochs: int, seeds: int) -> str:
         if len(runs) > 1:
             per_seed = ", ".join(f"{r['rmse']:.3f}" for r in runs)
             lines[-1] += f" (RMSE per seed: {per_seed})"
-            if choices and learned:
+            if choices:
                 lines[-1] += " (gamma chosen per seed: " + ", ".join(choices) + ")"
     lines.append("\nReference (Cioffi et al., RA-L 2023, on the held-out third flight, not available here): "
                  "0.49 m RMSE over 30 s / 82 m (0.6 %).\n")
@@ -321,7 +321,7 @@ def _imu_oracle(tests: Sequence[Sequence[FlightLog]], windows: Sequence[float]) 
             for lg in te:
                 truth = lg.meta["truth"]
                 a = (np.einsum("nij,nj->ni", rotation_matrices(lg.quat), lg.acc - truth["acc_bias"])
-                     - np.array([0.0, 0.0, 9.80665]))
+                     - np.array([0.0, 0.0, G]))
                 for j0, j1 in tile_windows(lg.t, w):
                     p, v = lg.pos[j0].copy(), lg.vel[j0].copy()
                     for k in range(j0, j1):

@@ -586,12 +586,12 @@ class OdometryEstimator(BaseEstimator):
             m["wind_mean"] = [0.0, 0.0]
         prior = self.dynamics.extra.get("velocity_prior") if self.velocity_prior else None
         noise["velocity_prior"] = [float(v) for v in prior] if prior is not None else [0.0, 0.0, 0.0]
-        prior_tau = self.prior_tau
-        noise["velocity_prior_tau"] = (float(prior_tau) if prior is not None and prior_tau != "auto"
-                                       else float("inf"))
+        # fitted, prior_tau is a number (the chosen one with "auto"); the prior's std per finite tau
+        tau = float(self.prior_tau) if prior is not None else float("inf")
+        noise["velocity_prior_tau"] = tau
         by_tau = self.dynamics.extra.get("velocity_prior_by_tau", {})
-        if prior is not None and f"{noise['velocity_prior_tau']:g}" in by_tau:
-            noise["velocity_prior"] = [float(v) for v in by_tau[f"{noise['velocity_prior_tau']:g}"]]
+        if f"{tau:g}" in by_tau:
+            noise["velocity_prior"] = [float(v) for v in by_tau[f"{tau:g}"]]
         m.update(noise=noise, use_drag=self.drag, use_thrust=self.thrust, use_baro=self.baro)
         return m
 
@@ -777,8 +777,7 @@ class OdometryEstimator(BaseEstimator):
         fit_part, held = self._held_back(train)
         what = "gamma='auto'" if self.gamma_option == "auto" else "learned='auto'"
         fixed = self.gamma_option
-        candidates: tuple[float | None, ...] = (GAMMA_CANDIDATES if fixed == "auto" or isinstance(fixed, str)
-                                                else (fixed,))
+        candidates: tuple[float | None, ...] = GAMMA_CANDIDATES if isinstance(fixed, str) else (fixed,)
         tau = float("inf") if prior_tau is None else prior_tau
         scores: dict[str, float] = {}
         runs: list[tuple[str, dict[str, Any]]] = [(_gamma_key(g), {"gamma": g, "learned": True}) for g in candidates]
