@@ -1,6 +1,6 @@
 """The odometry filter study (SPEC §11): real fast flights, real hovering flights, simulated flights.
 
-``python benches/study_odometry.py [--seeds 3] [--epochs 30] [--only blackbird,crazyflie,sim,cost]
+``python benches/study_odometry.py [--seeds 3] [--epochs 30] [--only blackbird,crazyflie,sim,bound,cost]
 [--reference DIR] [--out FILE]`` prints (and writes) Markdown tables:
 
 * Blackbird clover 5 m/s (shared/data/blackbird): trained on ``train``, GPS
@@ -16,6 +16,8 @@
   :mod:`snmnn.study`, 2 s and 10 s windows through :func:`snmnn.evaluate.compare`;
 * simulated demo flights (:func:`snmnn.demo.demo_flights`): 3:2 splits, 2 s,
   10 s and 60 s windows;
+* ``--only bound``: the simulated section's lower bound alone
+  (:mod:`snmnn.odometry.bound`), without training;
 * ``--only cost``: the default filter's cost per IMU step against a reference
   build (``--reference``, a ``python/`` directory; default ``$SNMNN_REFERENCE``),
   alternating subprocesses, min and median of 7.
@@ -302,8 +304,64 @@ def simulated(epochs: int, seeds: int) -> str:
     table = _window_table(comps, (2.0, 10.0, 60.0),
                           f"### Simulated demo flights ({len(logs)} x {DemoConfig().duration_s:g} s), 3:2, {seeds} "
                           "seeds")
-    return table + "\n" + _imu_oracle([te for _, te in (split_flights(logs, seed=s) for s in range(seeds))],
-                                      (2.0, 10.0, 60.0))
+    tests = [te for _, te in (split_flights(logs, seed=s) for s in range(seeds))]
+    return table + "\n" + _imu_oracle(tests, (2.0, 10.0, 60.0)) + "\n" + _bound(tests, (2.0, 10.0, 60.0))
+
+
+def bound(epochs: int, seeds: int) -> str:
+    """The outage lower bound alone (``--only bound``): no training."""
+    del epochs
+    logs = demo_flights(DemoConfig())
+    return _bound([te for _, te in (split_flights(logs, seed=s) for s in range(seeds))], (2.0, 10.0, 60.0))
+
+
+def _bound(tests: Sequence[Sequence[FlightLog]], windows: Sequence[float]) -> str:
+    """The smallest expected horizontal end error any estimator can have on these windows
+    (:func:`snmnn.odometry.bound.outage_bound`: the Kalman filter of the simulator's own drag,
+    gust and noise model), and that filter run on the same test windows with the truth it
+    assumes given (:func:`snmnn.odometry.bound.oracle_errors`), beside its own prediction."""
+    from snmnn.evaluate import WARMUP_S, tile_windows
+    from snmnn.odometry.bound import oracle_errors, outage_bound
+
+    lg0 = tests[0][0]
+    params, rate = lg0.meta["params"], float(lg0.meta["rates"]["imu"])
+    rows = []
+    for att, label in ((False, "the true attitude"), (True, "the reported attitude")):
+        cells = []
+        for w in windows:
+            # every test window's own warm-up: the fixes from the flight start to its anchor
+            memo: dict[float, float] = {}
+            per_split = []
+            for te in tests:
+                ms = []
+                for lg in te:
+                    for j0, _ in tile_windows(lg.t, w, WARMUP_S):
+                        t0 = round(float(lg.t[j0] - lg.t[0]), 6)
+                        if t0 not in memo:
+                            memo[t0] = outage_bound(params, (w,), rate_hz=rate, warmup_s=t0,
+                                                    attitude_noise=att).mean_norm[0]
+                        ms.append(memo[t0])
+                per_split.append(float(np.mean(ms)))
+            cells.append(f"{np.mean(per_split):.3f}")
+        rows.append(f"| bound, {label} (expected horizontal end error) | " + " | ".join(cells) + " |")
+    got, said = [], []
+    for w in windows:
+        per_split, pred = [], []
+        for te in tests:
+            res = [r for lg in te for r in oracle_errors(lg, w, warmup_s=WARMUP_S)]
+            per_split.append(float(np.mean([e for e, _ in res])))
+            pred.append(float(np.mean([p for _, p in res])))
+        got.append(f"{np.mean(per_split):.3f} ± {np.std(per_split):.3f}")
+        said.append(f"{np.mean(pred):.3f}")
+    rows.append("| the filter in 3-D along the flown test windows, given the truth (attitude, body-z specific "
+                "force, drag, steady wind, gust statistics): its own expected horizontal end error (the bound "
+                "there) | " + " | ".join(said) + " |")
+    rows.append("| the same filter's horizontal end error on those windows | " + " | ".join(got) + " |")
+    return ("### Simulated demo flights: what any estimator can hold (snmnn.odometry.bound)\n\n"
+            "Position fixes from the flight start to each window's start, then the accelerometer against "
+            "the simulator's linear drag, with its gust statistics, steady wind, drag coefficient and thrust "
+            "given; the same windows as the tables above.\n\n| horizontal error (m) | " + " | ".join(f"{w:g} s end" for w in windows) + " |\n"
+            "|---|" + "---|" * len(windows) + "\n" + "\n".join(rows) + "\n")
 
 
 def _imu_oracle(tests: Sequence[Sequence[FlightLog]], windows: Sequence[float]) -> str:
@@ -404,7 +462,8 @@ def main(argv: list[str] | None = None) -> str:
         if part == "cost":
             text = cost(args.reference)
         else:
-            text = {"blackbird": blackbird, "crazyflie": crazyflie, "sim": simulated}[part](args.epochs, args.seeds)
+            text = {"blackbird": blackbird, "crazyflie": crazyflie, "sim": simulated,
+                    "bound": bound}[part](args.epochs, args.seeds)
         parts.append(text + f"\n({time.perf_counter() - t0:.0f} s)\n")
         sys.stdout.write(parts[-1] + "\n")
         sys.stdout.flush()
