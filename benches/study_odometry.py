@@ -30,6 +30,7 @@ carrying the collective thrust).
 from __future__ import annotations
 
 import argparse
+import copy
 import math
 import os
 import sys
@@ -357,11 +358,29 @@ def _bound(tests: Sequence[Sequence[FlightLog]], windows: Sequence[float]) -> st
                 "force, drag, steady wind, gust statistics): its own expected horizontal end error (the bound "
                 "there) | " + " | ".join(said) + " |")
     rows.append("| the same filter's horizontal end error on those windows | " + " | ".join(got) + " |")
+    # what it depends on: the bound at the last window length with other gusts and accelerometers
+    w_last = float(windows[-1])
+    gusts, accs = (0.3, 0.2, 0.1, 0.0), (0.05, 0.02)
+    sens = [(f"\n{w_last:g} s bound (reported attitude, {WARMUP_S:g} s / 30 s of fixes before) with other "
+             "gusts and accelerometers (the simulator's: gusts "
+             f"{params['wind']['gust_std'][0]:g} m/s, accelerometer {params['noise']['acc_std']:g} m/s^2):\n"),
+            "| gust std (m/s) | " + " | ".join(f"acc_std {a:g}" for a in accs) + " |",
+            "|---|" + "---|" * len(accs)]
+    for gs in gusts:
+        cells = []
+        for a in accs:
+            p = copy.deepcopy(params)
+            p["wind"]["gust_std"] = [gs, gs, p["wind"]["gust_std"][2]]
+            p["noise"]["acc_std"] = a
+            b3, b30 = (outage_bound(p, (w_last,), rate_hz=rate, warmup_s=ws).mean_norm[0]
+                       for ws in (WARMUP_S, 30.0))
+            cells.append(f"{b3:.2f} / {b30:.2f}")
+        sens.append(f"| {gs:g} | " + " | ".join(cells) + " |")
     return ("### Simulated demo flights: what any estimator can hold (snmnn.odometry.bound)\n\n"
             "Position fixes from the flight start to each window's start, then the accelerometer against "
             "the simulator's linear drag, with its gust statistics, steady wind, drag coefficient and thrust "
             "given; the same windows as the tables above.\n\n| horizontal error (m) | " + " | ".join(f"{w:g} s end" for w in windows) + " |\n"
-            "|---|" + "---|" * len(windows) + "\n" + "\n".join(rows) + "\n")
+            "|---|" + "---|" * len(windows) + "\n" + "\n".join(rows) + "\n" + "\n".join(sens) + "\n")
 
 
 def _imu_oracle(tests: Sequence[Sequence[FlightLog]], windows: Sequence[float]) -> str:
