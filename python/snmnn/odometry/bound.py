@@ -61,17 +61,21 @@ class AxisModel:
     dt: float
 
 
-def _param(params: Mapping[str, Any], group: str, key: str) -> Any:
+def _param(params: Mapping[str, Any], group: str, key: str, index: int | None = None) -> float:
     try:
-        return params[group][key]
-    except (KeyError, TypeError) as err:
-        raise ValueError(f"params: expected {group}.{key} (a simulated flight's meta['params'])") from err
+        v = params[group][key]
+        return float(v if index is None else v[index])
+    except (KeyError, TypeError, IndexError, ValueError) as err:
+        where = f"{group}.{key}" + ("" if index is None else f"[{index}]")
+        raise ValueError(f"params: expected a number at {where} (a simulated flight's meta['params'])") from err
 
 
 def axis_model(params: Mapping[str, Any], rate_hz: float, axis: int = 0, *,
                attitude_noise: bool = True) -> AxisModel:
     """The linear model of world axis ``axis`` (0 east, 1 north) for simulator
-    parameters ``params`` at ``rate_hz``.
+    parameters ``params`` at ``rate_hz``, with the drag along body axis
+    ``axis`` (exact for any yaw when body x and y drag alike, as the
+    simulator's default vehicle).
 
     The velocity and the gust follow the drag exactly over one sample (the
     matrix exponential of the continuous system, the gust's noise integrated
@@ -82,12 +86,11 @@ def axis_model(params: Mapping[str, Any], rate_hz: float, axis: int = 0, *,
     if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"rate_hz: must be positive and finite, got {rate_hz!r}")
     dt = 1.0 / float(rate_hz)
-    mass = float(_param(params, "vehicle", "mass"))
-    k = float(_param(params, "vehicle", "drag")[axis]) / mass
-    tau = float(_param(params, "wind", "gust_tau"))
-    sw = float(_param(params, "wind", "gust_std")[axis])
-    noise = params["noise"]
-    sa, sb, sth, fix = (float(noise[n]) for n in ("acc_std", "acc_bias_std", "att_std", "rtk_std"))
+    mass = _param(params, "vehicle", "mass")
+    k = _param(params, "vehicle", "drag", axis) / mass
+    tau = _param(params, "wind", "gust_tau")
+    sw = _param(params, "wind", "gust_std", axis)
+    sa, sb, sth, fix = (_param(params, "noise", n) for n in ("acc_std", "acc_bias_std", "att_std", "rtk_std"))
     g = float(params.get("gravity", 9.80665))
     if not (k > 0 and tau > 0 and sa > 0):
         raise ValueError(f"params: the bound needs drag > 0, gust_tau > 0 and acc_std > 0 "
@@ -123,13 +126,12 @@ def _expm(m: np.ndarray) -> np.ndarray:
     return np.asarray(expm(m), dtype=np.float64)
 
 
-def _update(P: np.ndarray, h: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
-    """Joseph-form scalar update: (P+, gain)."""
+def _update(P: np.ndarray, h: np.ndarray, r: float) -> np.ndarray:
+    """The covariance after a scalar measurement h x + noise(r), Joseph form."""
     ph = P @ h
-    s = float(h @ ph) + r
-    kg = ph / s
+    kg = ph / (float(h @ ph) + r)
     i_kh = np.eye(len(h)) - np.outer(kg, h)
-    return i_kh @ P @ i_kh.T + r * np.outer(kg, kg), kg
+    return i_kh @ P @ i_kh.T + r * np.outer(kg, kg)
 
 
 def _covariances(model: AxisModel, warm_steps: int, out_steps: int) -> np.ndarray:
@@ -137,15 +139,15 @@ def _covariances(model: AxisModel, warm_steps: int, out_steps: int) -> np.ndarra
     the accelerometer before it."""
     P = model.p0.copy()
     fix_h = np.array([1.0, 0.0, 0.0, 0.0])
-    P, _ = _update(P, model.H, model.r)
+    P = _update(P, model.H, model.r)
     for _ in range(warm_steps):
         P = model.F @ P @ model.F.T + model.Q
-        P, _ = _update(P, model.H, model.r)
-        P, _ = _update(P, fix_h, model.fix_var)
+        P = _update(P, model.H, model.r)
+        P = _update(P, fix_h, model.fix_var)
     var = np.empty(out_steps)
     for i in range(out_steps):
         P = model.F @ P @ model.F.T + model.Q
-        P, _ = _update(P, model.H, model.r)
+        P = _update(P, model.H, model.r)
         var[i] = P[0, 0]
     return var
 
