@@ -24,7 +24,11 @@ gust statistics, the velocity at the flight start, and with
 ``attitude_noise=False`` the true attitude), which only lowers it. It does
 not cover an estimator that models the simulator's flight controller, whose
 attitude reacts to the true position against a reference the estimator does
-not know; real flight controllers and pilots are not that model.
+not know; real flight controllers and pilots are not that model. In tilted
+flight the body-z reading also carries part of the horizontal airspeed, which
+the level-flight model leaves out; :func:`oracle_errors` includes it (given
+noise-free, so its covariance is lower still) and is the bound along a flown
+trajectory.
 
 :func:`outage_bound` computes the bound from a flight's ``meta["params"]``;
 :func:`oracle_errors` runs the same filter, in 3-D with the true attitude, on
