@@ -198,13 +198,12 @@ def outage_bound(params: Mapping[str, Any], windows: Sequence[float], *, rate_hz
         raise ValueError(f"windows: expected positive lengths in seconds, got {windows!r}")
     if not (math.isfinite(warmup_s) and warmup_s >= 0):
         raise ValueError(f"warmup_s: must be >= 0, got {warmup_s!r}")
-    if not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise ValueError(f"rate_hz: must be positive and finite, got {rate_hz!r}")
+    # axis_model checks rate_hz before it is used to count steps
+    models = [axis_model(params, rate_hz, axis, attitude_noise=attitude_noise) for axis in (0, 1)]
     steps = [max(1, round(w * rate_hz)) for w in ws]
     warm = round(warmup_s * rate_hz)
     per_axis = []
-    for axis in (0, 1):
-        model = axis_model(params, rate_hz, axis, attitude_noise=attitude_noise)
+    for model in models:
         var = _covariances(model, warm, max(steps))
         per_axis.append([math.sqrt(var[s - 1]) for s in steps])
     sigma = tuple((sx, sy) for sx, sy in zip(*per_axis, strict=True))
