@@ -300,12 +300,13 @@ def crazyflie(epochs: int, seeds: int) -> str:
 
 def simulated(epochs: int, seeds: int) -> str:
     logs = demo_flights(DemoConfig())
+    splits = [split_flights(logs, seed=s) for s in range(seeds)]
     comps = [study.run(tr, te, _configs(epochs, False), s, windows=(2.0, 10.0, 60.0))
-             for s, (tr, te) in ((s, split_flights(logs, seed=s)) for s in range(seeds))]
+             for s, (tr, te) in enumerate(splits)]
     table = _window_table(comps, (2.0, 10.0, 60.0),
                           f"### Simulated demo flights ({len(logs)} x {DemoConfig().duration_s:g} s), 3:2, {seeds} "
                           "seeds")
-    tests = [te for _, te in (split_flights(logs, seed=s) for s in range(seeds))]
+    tests = [te for _, te in splits]
     return table + "\n" + _imu_oracle(tests, (2.0, 10.0, 60.0)) + "\n" + _bound(tests, (2.0, 10.0, 60.0))
 
 
