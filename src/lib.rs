@@ -5,6 +5,7 @@
 //! `python` feature adds the pyo3 binding layer in `src/python/`, which is the
 //! only place that knows about Python.
 
+pub mod aligned;
 pub mod attitude;
 pub mod error;
 pub mod features;

@@ -77,6 +77,26 @@ impl PowerIteration {
         kernels::gemv_t(isa, self.v.as_mut_slice(), w.as_slice(), self.u.as_slice());
     }
 
+    /// Quarter 1 after an SGD step: W += alpha d x^T, then v = W^T u of
+    /// the updated W, in one pass over W ([`kernels::ger_gemv_t`]; the same
+    /// results as [`kernels::ger`] and then [`PowerIteration::step_v`]).
+    #[inline(always)]
+    pub(crate) fn step_v_after_ger(
+        &mut self,
+        isa: kernels::Isa,
+        w: &mut DMatrix<f64>,
+        alpha: f64,
+        (d, x): (&[f64], &[f64]),
+    ) {
+        kernels::ger_gemv_t(
+            isa,
+            w.as_mut_slice(),
+            alpha,
+            (d, x),
+            (self.v.as_mut_slice(), self.u.as_slice()),
+        );
+    }
+
     /// Quarter 2: v normalised.
     #[inline(always)]
     pub(crate) fn step_norm_v(&mut self) {

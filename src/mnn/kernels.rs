@@ -706,6 +706,122 @@ fn ger3_avx2<const ASSIGN: bool>(w: &mut [f64], alpha: f64, d: &[f64; 3], x: &[f
     }
 }
 
+/// W += alpha d x^T and then y = W^T u: [`ger`] followed by [`gemv_t`] of
+/// the updated W, bit for bit, in one pass over W (an SGD step and the
+/// first quarter of the power iteration that follows it). W is rows x
+/// cols column-major with rows = d.len() = u.len() and cols = x.len() =
+/// y.len().
+///
+/// With `isa` AVX2 and more than four rows, four columns at a time: each
+/// chunk of four rows is updated, stored and multiplied by u while in a
+/// register, its products summed into the column's four partial sums as
+/// [`linalg::dot`] keeps them. Other shapes run the two kernels one after
+/// the other.
+#[inline(always)]
+pub(crate) fn ger_gemv_t(
+    isa: Isa,
+    w: &mut [f64],
+    alpha: f64,
+    (d, x): (&[f64], &[f64]),
+    (y, u): (&mut [f64], &[f64]),
+) {
+    #[cfg(target_arch = "x86_64")]
+    if isa.avx2()
+        && d.len() > 4
+        && u.len() == d.len()
+        && y.len() == x.len()
+        && w.len() == d.len() * x.len()
+    {
+        // SAFETY: AVX2 was detected (`isa.avx2()`); lengths checked above.
+        return unsafe { ger_gemv_t_avx2(w, alpha, d, x, y, u) };
+    }
+    ger::<false>(isa, w, alpha, d, x);
+    gemv_t(isa, y, w, u);
+}
+
+/// [`ger_gemv_t`] in AVX2, blocks of up to four columns. The caller checks
+/// the lengths (rows = d.len() = u.len() > 4, w.len() = rows x.len(),
+/// y.len() = x.len()).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn ger_gemv_t_avx2(w: &mut [f64], alpha: f64, d: &[f64], x: &[f64], y: &mut [f64], u: &[f64]) {
+    let cols = x.len();
+    let mut j = 0;
+    while j < cols {
+        let b = (cols - j).min(4);
+        // SAFETY: columns j .. j + b <= cols of W, x and y.
+        match b {
+            4 => unsafe { ger_gemv_t_block::<4>(w, alpha, d, x, y, u, j) },
+            3 => unsafe { ger_gemv_t_block::<3>(w, alpha, d, x, y, u, j) },
+            2 => unsafe { ger_gemv_t_block::<2>(w, alpha, d, x, y, u, j) },
+            _ => unsafe { ger_gemv_t_block::<1>(w, alpha, d, x, y, u, j) },
+        }
+        j += b;
+    }
+}
+
+/// Columns j .. j + B of [`ger_gemv_t_avx2`]: w_ij += (alpha x_j) d_i as
+/// [`linalg::ger`], then y_j = (s0 + s1) + (s2 + s3) + tail of the updated
+/// column times u as [`linalg::dot`]. The caller checks that j + B <=
+/// x.len() = y.len() and the lengths of [`ger_gemv_t_avx2`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn ger_gemv_t_block<const B: usize>(
+    w: &mut [f64],
+    alpha: f64,
+    d: &[f64],
+    x: &[f64],
+    y: &mut [f64],
+    u: &[f64],
+    j: usize,
+) {
+    use std::arch::x86_64::{
+        __m256d, _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setzero_pd,
+        _mm256_storeu_pd,
+    };
+    let rows = d.len();
+    let chunks = rows / 4;
+    let mut s = [0.0f64; B];
+    for (c, sc) in s.iter_mut().enumerate() {
+        *sc = alpha * x.get(j + c).copied().unwrap_or(0.0);
+    }
+    let sv: [__m256d; B] = s.map(|sc| _mm256_set1_pd(sc));
+    let mut acc: [__m256d; B] = [_mm256_setzero_pd(); B];
+    let p = w.as_mut_ptr();
+    for i in 0..chunks {
+        // SAFETY: 4 i + 3 < rows = d.len() = u.len(), and column j + c < j +
+        // B spans (j + c) rows .. (j + c + 1) rows <= w.len() (the caller's
+        // check).
+        unsafe {
+            let dv = _mm256_loadu_pd(d.as_ptr().add(4 * i));
+            let uv = _mm256_loadu_pd(u.as_ptr().add(4 * i));
+            for c in 0..B {
+                let q = p.add((j + c) * rows + 4 * i);
+                let wn = _mm256_add_pd(_mm256_loadu_pd(q), _mm256_mul_pd(sv[c], dv));
+                _mm256_storeu_pd(q, wn);
+                acc[c] = _mm256_add_pd(acc[c], _mm256_mul_pd(wn, uv));
+            }
+        }
+    }
+    for (c, (a, &sc)) in acc.iter().zip(&s).enumerate() {
+        let mut l = [0.0f64; 4];
+        // SAFETY: `l` holds four f64.
+        unsafe { _mm256_storeu_pd(l.as_mut_ptr(), *a) };
+        let col = w
+            .get_mut((j + c) * rows..(j + c + 1) * rows)
+            .unwrap_or(&mut []);
+        let mut tail = 0.0;
+        for ((wi, &di), &ui) in col.iter_mut().zip(d).zip(u).skip(4 * chunks) {
+            *wi += sc * di;
+            tail += *wi * ui;
+        }
+        if let Some(yj) = y.get_mut(j + c) {
+            *yj = (l[0] + l[1]) + (l[2] + l[3]) + tail;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -812,6 +928,49 @@ mod tests {
                     with_isa!(isa, ger::<true>(isa, &mut got, alpha, &d, &x));
                     assert_eq!(bits(&got), bits(&want), "outer {r}x{c} {isa:?}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn ger_gemv_t_matches_the_two_kernels_bit_for_bit() {
+        // every block width and row tail, the three-row and portable paths,
+        // zeros of both signs
+        let mut rng = crate::rng::Rng::new(13);
+        for &(r, c) in &[
+            (100, 11),
+            (5, 1),
+            (6, 2),
+            (7, 3),
+            (8, 4),
+            (9, 5),
+            (13, 9),
+            (3, 100),
+            (4, 6),
+            (2, 3),
+            (64, 0),
+        ] {
+            let w0: Vec<f64> = (0..r * c)
+                .map(|i| if i % 7 == 0 { -0.0 } else { rng.normal() })
+                .collect();
+            let d: Vec<f64> = (0..r)
+                .map(|i| if i == 1 { 0.0 } else { rng.normal() })
+                .collect();
+            let x: Vec<f64> = (0..c).map(|_| rng.normal()).collect();
+            let u: Vec<f64> = (0..r).map(|_| rng.normal()).collect();
+            for isa in Isa::available() {
+                let mut want_w = w0.clone();
+                let mut want_y = vec![f64::NAN; c];
+                with_isa!(isa, ger::<false>(isa, &mut want_w, -1e-3, &d, &x));
+                with_isa!(isa, gemv_t(isa, &mut want_y, &want_w, &u));
+                let mut got_w = w0.clone();
+                let mut got_y = vec![f64::NAN; c];
+                with_isa!(
+                    isa,
+                    ger_gemv_t(isa, &mut got_w, -1e-3, (&d, &x), (&mut got_y, &u))
+                );
+                assert_eq!(bits(&got_w), bits(&want_w), "W {r}x{c} {isa:?}");
+                assert_eq!(bits(&got_y), bits(&want_y), "y {r}x{c} {isa:?}");
             }
         }
     }

@@ -320,30 +320,48 @@ impl Mnn {
         // iterations interleaved step by step so that one matrix's chains of
         // dependent operations (reductions, square roots, divisions) overlap
         // the others'; each matrix sees the same operations as in `project`
-        if let Some(s) = self.target_norm {
-            let (mode, isa) = (self.cfg.norm, self.isa.training());
-            for _ in 0..iterations.max(1) {
+        if self.target_norm.is_some() {
+            let isa = self.isa.training();
+            for l in self.layers.iter_mut() {
+                l.pi_w.step_v(isa, &l.w);
+                l.pi_q.step_v(isa, &l.q);
+            }
+            self.normalise_after_v(iterations);
+        }
+    }
+
+    /// [`Mnn::normalise`] once quarter 1 of its first power-iteration step
+    /// (v = W^T u of every W and Q) is done: [`Mnn::update`] computes it in
+    /// the SGD step's pass over the weights.
+    #[inline(always)]
+    pub(crate) fn normalise_after_v(&mut self, iterations: usize) {
+        let Some(s) = self.target_norm else {
+            return;
+        };
+        let (mode, isa) = (self.cfg.norm, self.isa.training());
+        for step in 0..iterations.max(1) {
+            if step > 0 {
                 for l in self.layers.iter_mut() {
                     l.pi_w.step_v(isa, &l.w);
                     l.pi_q.step_v(isa, &l.q);
                 }
-                for l in self.layers.iter_mut() {
-                    l.pi_w.step_norm_v();
-                    l.pi_q.step_norm_v();
-                }
-                for l in self.layers.iter_mut() {
-                    PowerIteration::step_u_pair(isa, (&mut l.pi_w, &l.w), (&mut l.pi_q, &l.q));
-                }
-                for l in self.layers.iter_mut() {
-                    l.pi_w.step_norm_u();
-                    l.pi_q.step_norm_u();
-                }
             }
             for l in self.layers.iter_mut() {
-                let (sw, sq) = (l.pi_w.sigma(), l.pi_q.sigma());
-                spectral::rescale(&mut l.w, sw, s, mode);
-                spectral::rescale(&mut l.q, sq, s, mode);
+                l.pi_w.step_norm_v();
+                l.pi_q.step_norm_v();
             }
+            for l in self.layers.iter_mut() {
+                PowerIteration::step_u_pair(isa, (&mut l.pi_w, &l.w), (&mut l.pi_q, &l.q));
+            }
+            for l in self.layers.iter_mut() {
+                l.pi_w.step_norm_u();
+                l.pi_q.step_norm_u();
+            }
+        }
+        for l in self.layers.iter_mut() {
+            let (sw, sq) = (l.pi_w.sigma(), l.pi_q.sigma());
+            spectral::rescale(&mut l.w, sw, s, mode);
+            spectral::rescale(&mut l.q, sq, s, mode);
         }
     }
 

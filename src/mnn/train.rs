@@ -114,13 +114,27 @@ impl Mnn {
     /// projection of W and Q.
     #[inline(always)]
     pub(crate) fn update(&mut self, lr: f64, lr_memory: f64) {
-        self.update_plain(lr, lr_memory);
-        self.normalise(self.cfg.power_iterations);
+        if self.target_norm.is_some() {
+            // the weights' SGD step and v = W^T u of the projection's power
+            // iteration in one pass (the same results as one after the other)
+            self.update_weights::<true>(lr, lr_memory);
+            self.normalise_after_v(self.cfg.power_iterations);
+        } else {
+            self.update_plain(lr, lr_memory);
+        }
     }
 
     /// The SGD step of [`Mnn::update`] without the projection.
     #[inline(always)]
     pub(crate) fn update_plain(&mut self, lr: f64, lr_memory: f64) {
+        self.update_weights::<false>(lr, lr_memory);
+    }
+
+    /// The SGD step; with `STEP_V` each W and Q also gets quarter 1 of its
+    /// power iteration (v = W^T u) from the updated values, in the same pass
+    /// ([`crate::spectral::PowerIteration::step_v_after_ger`]).
+    #[inline(always)]
+    fn update_weights<const STEP_V: bool>(&mut self, lr: f64, lr_memory: f64) {
         let st = &self.state;
         let isa = self.isa.training();
         for (l, (layer, d)) in self
@@ -133,20 +147,30 @@ impl Mnn {
             let (Some(input), Some(mem)) = (st.n.get(l), st.r.get(l)) else {
                 continue;
             };
-            ger::<false>(
-                isa,
-                layer.w.as_mut_slice(),
-                -lr,
-                d.as_slice(),
-                input.as_slice(),
-            );
-            ger::<false>(
-                isa,
-                layer.q.as_mut_slice(),
-                -lr,
-                d.as_slice(),
-                mem.as_slice(),
-            );
+            if STEP_V {
+                let (d, input, mem) = (d.as_slice(), input.as_slice(), mem.as_slice());
+                layer
+                    .pi_w
+                    .step_v_after_ger(isa, &mut layer.w, -lr, (d, input));
+                layer
+                    .pi_q
+                    .step_v_after_ger(isa, &mut layer.q, -lr, (d, mem));
+            } else {
+                ger::<false>(
+                    isa,
+                    layer.w.as_mut_slice(),
+                    -lr,
+                    d.as_slice(),
+                    input.as_slice(),
+                );
+                ger::<false>(
+                    isa,
+                    layer.q.as_mut_slice(),
+                    -lr,
+                    d.as_slice(),
+                    mem.as_slice(),
+                );
+            }
             for (b, &di) in layer.b.as_mut_slice().iter_mut().zip(d.as_slice()) {
                 *b -= lr * di;
             }
