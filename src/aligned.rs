@@ -1,4 +1,4 @@
-//! A global allocator that puts every block of 64 bytes or more on a
+//! A global allocator that puts every block of 256 bytes or more on a
 //! 64-byte (cache-line) boundary.
 //!
 //! The network's hot loops read and write its weight matrices in 32-byte
@@ -17,18 +17,25 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 
-/// Blocks of at least this many bytes start on a multiple of it.
+/// The alignment of large blocks: a cache line.
 pub const LINE: usize = 64;
 
-/// The [`System`] allocator with blocks of [`LINE`] bytes or more aligned
+/// Blocks of at least this many bytes are [`LINE`]-aligned. Smaller ones
+/// (a step's input and output, short-lived) are left to the system
+/// allocator's fast path: an aligned block costs more to allocate, which
+/// made a Python `step()` call 10 % slower when every block of 64 bytes or
+/// more was aligned.
+pub const LARGE: usize = 256;
+
+/// The [`System`] allocator with blocks of [`LARGE`] bytes or more aligned
 /// to [`LINE`] bytes (see the module's documentation).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct CacheAligned;
 
 /// The layout a request is served with: at least [`LINE`]-aligned when it
-/// asks for [`LINE`] bytes or more, unchanged otherwise.
+/// asks for [`LARGE`] bytes or more, unchanged otherwise.
 fn served(layout: Layout) -> Layout {
-    if layout.size() >= LINE && layout.align() < LINE {
+    if layout.size() >= LARGE && layout.align() < LINE {
         // LINE is a power of two and size >= LINE, so this cannot fail
         Layout::from_size_align(layout.size(), LINE).unwrap_or(layout)
     } else {
@@ -92,8 +99,8 @@ mod tests {
 
     #[test]
     #[cfg(feature = "aligned-alloc")]
-    fn blocks_of_a_line_or_more_are_line_aligned() {
-        for n in [8usize, 9, 64, 100, 1100, 4096] {
+    fn large_blocks_are_line_aligned() {
+        for n in [32usize, 33, 64, 100, 1100, 4096] {
             let v: Vec<f64> = vec![1.0; n];
             let addr = v.as_ptr() as usize;
             assert_eq!(addr % LINE, 0, "{n} values at {addr:#x}");
@@ -105,11 +112,11 @@ mod tests {
     #[test]
     #[cfg(feature = "aligned-alloc")]
     fn growing_and_shrinking_keep_the_values_and_the_alignment() {
-        // across the LINE threshold both ways, and within each side
+        // across the LARGE threshold both ways, and within each side
         let mut v: Vec<u8> = Vec::new();
         for i in 0..5000u32 {
             v.push((i % 251) as u8);
-            if v.len() >= LINE {
+            if v.capacity() >= LARGE {
                 assert_eq!(v.as_ptr() as usize % LINE, 0, "len {}", v.len());
             }
         }
@@ -117,10 +124,10 @@ mod tests {
         v.truncate(10);
         v.shrink_to_fit();
         assert_eq!(v, (0..10u8).collect::<Vec<_>>());
-        v.extend(std::iter::repeat_n(7u8, 200));
+        v.extend(std::iter::repeat_n(7u8, 300));
         v.shrink_to_fit();
         assert_eq!(v.as_ptr() as usize % LINE, 0);
-        assert_eq!(v.len(), 210);
+        assert_eq!(v.len(), 310);
         assert!(v.iter().skip(10).all(|&b| b == 7));
     }
 
