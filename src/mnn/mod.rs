@@ -316,17 +316,19 @@ impl Mnn {
     /// the plain MNN).
     #[inline(always)]
     pub(crate) fn normalise(&mut self, iterations: usize) {
-        // spectral::project of every W and Q, their independent power
-        // iterations interleaved step by step so that one matrix's chains of
-        // dependent operations (reductions, square roots, divisions) overlap
-        // the others'; each matrix sees the same operations as in `project`
         if self.target_norm.is_some() {
-            let isa = self.isa.training();
-            for l in self.layers.iter_mut() {
-                l.pi_w.step_v(isa, &l.w);
-                l.pi_q.step_v(isa, &l.q);
-            }
+            self.step_v_all();
             self.normalise_after_v(iterations);
+        }
+    }
+
+    /// Quarter 1 of a power-iteration step, v = W^T u, of every W and Q.
+    #[inline(always)]
+    fn step_v_all(&mut self) {
+        let isa = self.isa.training();
+        for l in self.layers.iter_mut() {
+            l.pi_w.step_v(isa, &l.w);
+            l.pi_q.step_v(isa, &l.q);
         }
     }
 
@@ -338,13 +340,14 @@ impl Mnn {
         let Some(s) = self.target_norm else {
             return;
         };
+        // spectral::project of every W and Q, their independent power
+        // iterations interleaved step by step so that one matrix's chains of
+        // dependent operations (reductions, square roots, divisions) overlap
+        // the others'; each matrix sees the same operations as in `project`
         let (mode, isa) = (self.cfg.norm, self.isa.training());
         for step in 0..iterations.max(1) {
             if step > 0 {
-                for l in self.layers.iter_mut() {
-                    l.pi_w.step_v(isa, &l.w);
-                    l.pi_q.step_v(isa, &l.q);
-                }
+                self.step_v_all();
             }
             for l in self.layers.iter_mut() {
                 l.pi_w.step_norm_v();
