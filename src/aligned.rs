@@ -5,9 +5,11 @@
 //! AVX2 vectors. The system allocator gives 16-byte alignment, so about half
 //! of those vectors straddle two cache lines, and each such load or store
 //! costs two: measured on the 11-100-3 network (`cargo test --release --lib
-//! time_parts -- --ignored --nocapture`), one SGD step took 2.59 µs with the
-//! system allocator's alignment and 2.40 µs with this one. The results are
-//! the same bits; only where the values lie in memory changes.
+//! time_parts -- --ignored --nocapture`, best of ten alternating runs of a
+//! build with and one without the feature), one SGD step took 2.51 µs with
+//! the system allocator's alignment and 2.42 µs with this one; the SGD step
+//! alone 0.47 and 0.37 µs. The results are the same bits; only where the
+//! values lie in memory changes.
 //!
 //! The crate registers it as the global allocator with its default feature
 //! `aligned-alloc`, so the Python extension, the tests and the criterion
@@ -36,7 +38,7 @@ pub struct CacheAligned;
 /// asks for [`LARGE`] bytes or more, unchanged otherwise.
 fn served(layout: Layout) -> Layout {
     if layout.size() >= LARGE && layout.align() < LINE {
-        // LINE is a power of two and size >= LINE, so this cannot fail
+        // fails only for a size within LINE of isize::MAX: served as asked
         Layout::from_size_align(layout.size(), LINE).unwrap_or(layout)
     } else {
         layout
