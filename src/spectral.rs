@@ -204,13 +204,20 @@ pub fn project(
 /// Rescales `w`, whose spectral norm is estimated as `sigma`, towards `s`.
 #[inline(always)]
 pub fn rescale(w: &mut DMatrix<f64>, sigma: f64, s: f64, mode: NormMode) {
+    if let Some(c) = rescale_factor(sigma, s, mode) {
+        scale(w.as_mut_slice(), c);
+    }
+}
+
+/// The factor [`rescale`] multiplies a matrix by (None: it leaves it as it
+/// is).
+#[inline(always)]
+pub fn rescale_factor(sigma: f64, s: f64, mode: NormMode) -> Option<f64> {
     let rescale = match mode {
         NormMode::Exact => sigma > EPS,
         NormMode::Clip => sigma > s,
     };
-    if rescale {
-        scale(w.as_mut_slice(), s / sigma);
-    }
+    rescale.then(|| s / sigma)
 }
 
 /// The exact spectral norm (largest singular value) of `w`.

@@ -9,9 +9,9 @@
 use nalgebra::DVector;
 
 use super::activation::tanh_inplace;
-use super::kernels::{affine, affine_steps, with_isa, Isa, STEPS};
+use super::kernels::{affine, affine_rescaled, affine_steps, with_isa, Isa, STEPS};
 use super::train::{check_rows, validate_segments};
-use super::{Layer, Mnn, State};
+use super::{Layer, Mnn, Rescale, State};
 use crate::error::{check_finite, Error, Result};
 use crate::linalg::copy;
 
@@ -54,6 +54,68 @@ struct Top<'a> {
     prev: Option<&'a [f64]>,
 }
 
+/// The weight layers as a forward step reads them: out = b + W x + Q r of
+/// layer `l` (mapping level l to level l + 1, with the memory `mem` of level
+/// l).
+pub(crate) trait Layers {
+    /// The number of weight layers, L.
+    fn count(&self) -> usize;
+    /// out = b + W x + Q mem of layer `l` ([`affine`]).
+    fn affine(&mut self, isa: Isa, l: usize, out: &mut [f64], x: &[f64], mem: &[f64]);
+}
+
+impl Layers for &[Layer] {
+    #[inline(always)]
+    fn count(&self) -> usize {
+        self.len()
+    }
+
+    #[inline(always)]
+    fn affine(&mut self, isa: Isa, l: usize, out: &mut [f64], x: &[f64], mem: &[f64]) {
+        if let Some(layer) = self.get(l) {
+            affine(
+                isa,
+                out,
+                Some(layer.b.as_slice()),
+                layer.w.as_slice(),
+                x,
+                Some((layer.q.as_slice(), mem)),
+            );
+        }
+    }
+}
+
+/// Training's layers: each layer's W and Q first take the rescaling the last
+/// update left in `rescale` (then cleared), in the pass of the product
+/// ([`affine_rescaled`]; the same bits as rescaling and then reading them).
+pub(crate) struct Rescaling<'a> {
+    pub(crate) layers: &'a mut [Layer],
+    pub(crate) rescale: &'a mut Rescale,
+}
+
+impl Layers for Rescaling<'_> {
+    #[inline(always)]
+    fn count(&self) -> usize {
+        self.layers.len()
+    }
+
+    #[inline(always)]
+    fn affine(&mut self, isa: Isa, l: usize, out: &mut [f64], x: &[f64], mem: &[f64]) {
+        let (Some(layer), Some(f)) = (self.layers.get_mut(l), self.rescale.get_mut(l)) else {
+            return;
+        };
+        let [cw, cq] = std::mem::take(f);
+        affine_rescaled(
+            isa,
+            out,
+            Some(layer.b.as_slice()),
+            (layer.w.as_mut_slice(), cw),
+            x,
+            Some(((layer.q.as_mut_slice(), cq), mem)),
+        );
+    }
+}
+
 /// The part of a forward step below the output layer, for the network made
 /// of `layers` with memory coefficients `a`, on the memory `st` with input
 /// `x` (N_0 values): the memories of levels 0..L-1 from the previous
@@ -71,14 +133,14 @@ struct Top<'a> {
 #[inline(always)]
 fn forward_below(
     isa: Isa,
-    layers: &[Layer],
+    layers: &mut impl Layers,
     a: &[DVector<f64>],
     st: &mut State,
     x: &[f64],
     x_prev: Option<&[f64]>,
     mut top: Option<Top<'_>>,
 ) {
-    let big_l = layers.len();
+    let big_l = layers.count();
     let top_level = big_l.saturating_sub(1);
     if top_level == 0 {
         top = None;
@@ -97,7 +159,7 @@ fn forward_below(
             copy(n0.as_mut_slice(), x);
         }
     }
-    for (l, layer) in layers.iter().enumerate().take(top_level) {
+    for l in 0..top_level {
         // weight layer l + 1 maps level l to level l + 1
         let (lo, hi) = n.split_at_mut(l + 1);
         let input = if l == 0 {
@@ -112,14 +174,7 @@ fn forward_below(
         let (Some(input), Some(out), Some(mem)) = (input, out, r.get(l)) else {
             continue;
         };
-        affine(
-            isa,
-            out,
-            Some(layer.b.as_slice()),
-            layer.w.as_slice(),
-            input,
-            Some((layer.q.as_slice(), mem.as_slice())),
-        );
+        layers.affine(isa, l, out, input, mem.as_slice());
         tanh_inplace(isa, out);
     }
 }
@@ -151,7 +206,7 @@ fn output_of(
 #[inline(always)]
 fn forward_parts(
     isa: Isa,
-    layers: &[Layer],
+    layers: &mut impl Layers,
     a: &[DVector<f64>],
     c: &DVector<f64>,
     output_memory: bool,
@@ -159,18 +214,17 @@ fn forward_parts(
     x: &[f64],
 ) {
     forward_below(isa, layers, a, st, x, None, None);
-    let big_l = layers.len();
+    let big_l = layers.count();
     let State { n, r, dmem, y } = st;
-    if let Some(layer) = layers.last() {
+    if big_l > 0 {
         let (lo, hi) = n.split_at_mut(big_l);
         if let (Some(input), Some(out), Some(mem)) = (lo.last(), hi.first_mut(), r.get(big_l - 1)) {
-            affine(
+            layers.affine(
                 isa,
+                big_l - 1,
                 out.as_mut_slice(),
-                Some(layer.b.as_slice()),
-                layer.w.as_slice(),
                 input.as_slice(),
-                Some((layer.q.as_slice(), mem.as_slice())),
+                mem.as_slice(),
             );
         }
     }
@@ -223,7 +277,27 @@ impl Mnn {
     pub(crate) fn forward(&mut self) {
         forward_parts(
             self.isa.training(),
-            &self.layers,
+            &mut &self.layers[..],
+            &self.a,
+            &self.c,
+            self.cfg.output_memory,
+            &mut self.state,
+            self.x.as_slice(),
+        );
+    }
+
+    /// [`Mnn::forward`] with each W and Q first rescaled by the factors an
+    /// update left in `rescale` (then cleared), in the forward step's own
+    /// pass over the weights: the same bits as [`Mnn::apply_rescale`] and
+    /// then [`Mnn::forward`].
+    #[inline(always)]
+    pub(crate) fn forward_rescaling(&mut self, rescale: &mut Rescale) {
+        forward_parts(
+            self.isa.training(),
+            &mut Rescaling {
+                layers: &mut self.layers,
+                rescale,
+            },
             &self.a,
             &self.c,
             self.cfg.output_memory,
@@ -238,7 +312,7 @@ impl Mnn {
     fn forward_on(&self, st: &mut State, x: &[f64]) {
         forward_parts(
             self.isa,
-            &self.layers,
+            &mut &self.layers[..],
             &self.a,
             &self.c,
             self.cfg.output_memory,
@@ -489,7 +563,15 @@ impl Mnn {
                         copy(below, xk);
                     }
                     let top = Top { out: below, prev };
-                    forward_below(self.isa, &self.layers, &self.a, mem, xk, x_prev, Some(top));
+                    forward_below(
+                        self.isa,
+                        &mut &self.layers[..],
+                        &self.a,
+                        mem,
+                        xk,
+                        x_prev,
+                        Some(top),
+                    );
                     if let Some(r) = mem.r.get(big_l - 1) {
                         copy(memory, r.as_slice());
                     }

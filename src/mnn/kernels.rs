@@ -492,6 +492,305 @@ unsafe fn affine_pair_avx2(
     }
 }
 
+/// A matrix of [`affine_rescaled`]: its values, column-major, and the factor
+/// they are multiplied by in place before the product (None: left as they
+/// are).
+pub(crate) type Rescaled<'a> = (&'a mut [f64], Option<f64>);
+
+/// W *= c_W and Q *= c_Q in place (each when its factor is set), then out =
+/// init + W x (+ Q r) of the scaled values: [`linalg::scale`] of each
+/// followed by [`affine`], bit for bit, in one pass over W and Q (a
+/// projection's rescaling left to the training step that reads the weights
+/// next).
+///
+/// Rows past four run in register blocks as [`affine`]'s, each value
+/// scaled, stored and multiplied while in a register. With `isa` AVX2 and
+/// two to four rows, each column is one vector scaled in a register, and
+/// the scaled values are stored four columns at a time, in the gaps of the
+/// chain of additions those rows are. Otherwise (AVX-512, which training
+/// does not run in) the scaling and then [`affine`].
+#[inline(always)]
+pub(crate) fn affine_rescaled(
+    isa: Isa,
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    (w, cw): Rescaled<'_>,
+    x: &[f64],
+    q: Option<(Rescaled<'_>, &[f64])>,
+) {
+    let rows = out.len();
+    let fits = w.len() >= rows * x.len()
+        && init.is_none_or(|b| b.len() >= rows)
+        && q.as_ref()
+            .is_none_or(|((q, _), r)| q.len() >= rows * r.len());
+    #[cfg(target_arch = "x86_64")]
+    if isa.avx2() && (2..=4).contains(&rows) && fits {
+        // SAFETY: AVX2 was detected (`isa.avx2()`); lengths checked above.
+        return unsafe { affine_small_rescaled_avx2(out, init, (w, cw), x, q) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if isa.avx2() && rows > 4 && fits {
+        // SAFETY: AVX2 was detected (`isa.avx2()`); lengths checked above.
+        return unsafe { affine_rescaled_avx2(out, init, (w, cw), x, q) };
+    }
+    if let Some(c) = cw {
+        linalg::scale(w, c);
+    }
+    let q = q.map(|((q, cq), r)| {
+        if let Some(c) = cq {
+            linalg::scale(q, c);
+        }
+        (&*q, r)
+    });
+    affine(isa, out, init, w, x, q)
+}
+
+/// [`affine_rescaled`] for more than four rows in AVX2: blocks of up to
+/// eight vectors of four rows, their sums in registers across the columns
+/// of W and then of Q, each column's vector scaled, stored and multiplied
+/// while in a register; the rows past the last multiple of four one at a
+/// time. The caller checks the lengths of [`affine_rescaled`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn affine_rescaled_avx2(
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    (w, cw): Rescaled<'_>,
+    x: &[f64],
+    mut q: Option<(Rescaled<'_>, &[f64])>,
+) {
+    let rows = out.len();
+    let mut i0 = 0;
+    while i0 + 4 <= rows {
+        let v = ((rows - i0) / 4).min(8);
+        macro_rules! block {
+            ($($b:literal)*) => {
+                match v {
+                    // SAFETY: rows i0 .. i0 + 4 v <= rows of every column.
+                    $($b => unsafe {
+                        rescaled_block::<$b>(out, init, (&mut *w, cw), x, q.as_mut(), i0)
+                    },)*
+                    _ => return,
+                }
+            };
+        }
+        block!(1 2 3 4 5 6 7 8);
+        i0 += 4 * v;
+    }
+    for i in i0..rows {
+        let mut acc = init.and_then(|b| b.get(i)).copied().unwrap_or(0.0);
+        let mut add = |(m, c): (&mut [f64], Option<f64>), v: &[f64]| {
+            for (j, &vj) in v.iter().enumerate() {
+                if let Some(wij) = m.get_mut(j * rows + i) {
+                    if let Some(c) = c {
+                        *wij *= c;
+                    }
+                    acc += *wij * vj;
+                }
+            }
+        };
+        add((&mut *w, cw), x);
+        if let Some(((q, cq), r)) = q.as_mut() {
+            add((&mut **q, *cq), r);
+        }
+        if let Some(o) = out.get_mut(i) {
+            *o = acc;
+        }
+    }
+}
+
+/// Rows i0 .. i0 + 4 V of [`affine_rescaled_avx2`]. The caller checks that
+/// they are rows of every column of W and Q and of `out` and `init`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn rescaled_block<const V: usize>(
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    w: Rescaled<'_>,
+    x: &[f64],
+    q: Option<&mut (Rescaled<'_>, &[f64])>,
+    i0: usize,
+) {
+    use std::arch::x86_64::{__m256d, _mm256_loadu_pd, _mm256_setzero_pd, _mm256_storeu_pd};
+    let rows = out.len();
+    let mut acc: [__m256d; V] = [_mm256_setzero_pd(); V];
+    if let Some(b) = init {
+        for (k, a) in acc.iter_mut().enumerate() {
+            // SAFETY: rows i0 + 4 k .. i0 + 4 k + 4 of `init` (the caller's check).
+            *a = unsafe { _mm256_loadu_pd(b.as_ptr().add(i0 + 4 * k)) };
+        }
+    }
+    // SAFETY: rows i0 .. i0 + 4 V of every column (the caller's check).
+    unsafe {
+        rescaled_columns(&mut acc, w, rows, i0, x);
+        if let Some(((q, cq), r)) = q {
+            rescaled_columns(&mut acc, (&mut **q, *cq), rows, i0, r);
+        }
+    }
+    for (k, a) in acc.iter().enumerate() {
+        // SAFETY: rows i0 + 4 k .. + 4 of `out` (the caller's check).
+        unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(i0 + 4 * k), *a) };
+    }
+}
+
+/// acc += sum over the columns j of (M[., j] *= c) v_j for rows i0 .. i0 +
+/// 4 V of M (rows x v.len(), column-major), in column order ([`rescaled_block`]).
+/// The caller checks that those rows are in every column.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn rescaled_columns<const V: usize>(
+    acc: &mut [std::arch::x86_64::__m256d; V],
+    (m, c): Rescaled<'_>,
+    rows: usize,
+    i0: usize,
+    v: &[f64],
+) {
+    use std::arch::x86_64::{
+        _mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_storeu_pd,
+    };
+    let p = m.as_mut_ptr();
+    let mut a = *acc;
+    match c {
+        Some(c) => {
+            let cv = _mm256_set1_pd(c);
+            for (j, &vj) in v.iter().enumerate() {
+                let vj = _mm256_set1_pd(vj);
+                for (k, a) in a.iter_mut().enumerate() {
+                    // SAFETY: rows i0 + 4 k .. + 4 of column j (the caller's check).
+                    unsafe {
+                        let e = p.add(j * rows + i0 + 4 * k);
+                        let wv = _mm256_mul_pd(_mm256_loadu_pd(e), cv);
+                        _mm256_storeu_pd(e, wv);
+                        *a = _mm256_add_pd(*a, _mm256_mul_pd(wv, vj));
+                    }
+                }
+            }
+        }
+        None => {
+            for (j, &vj) in v.iter().enumerate() {
+                let vj = _mm256_set1_pd(vj);
+                for (k, a) in a.iter_mut().enumerate() {
+                    // SAFETY: as above.
+                    unsafe {
+                        let wv = _mm256_loadu_pd(p.add(j * rows + i0 + 4 * k));
+                        *a = _mm256_add_pd(*a, _mm256_mul_pd(wv, vj));
+                    }
+                }
+            }
+        }
+    }
+    *acc = a;
+}
+
+/// [`affine_rescaled`] for 2 to 4 rows in AVX2: [`affine_small_avx2`] of
+/// one step, each sum one chain of additions that leaves the other units
+/// idle, so the scaling is done in its gaps: W's columns are scaled in a
+/// register for the chain over W while Q's scaled values are stored, four
+/// columns at a time, and then W's are stored during the chain over Q,
+/// which reads Q's from memory. The caller checks that `init` has `rows`
+/// values and W, Q `rows` per column of x, r.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn affine_small_rescaled_avx2(
+    out: &mut [f64],
+    init: Option<&[f64]>,
+    (w, cw): Rescaled<'_>,
+    x: &[f64],
+    q: Option<(Rescaled<'_>, &[f64])>,
+) {
+    use std::arch::x86_64::{_mm256_maskload_pd, _mm256_setzero_pd, _mm256_storeu_pd};
+    let rows = out.len();
+    let mask = row_mask(rows);
+    // SAFETY: masked to `rows` lanes of `init` (the caller's check).
+    let mut acc = match init {
+        Some(b) => unsafe { _mm256_maskload_pd(b.as_ptr(), mask) },
+        None => _mm256_setzero_pd(),
+    };
+    // SAFETY (both): W and Q hold `rows` values per column of x and r (the
+    // caller's check).
+    match q {
+        Some(((q, cq), r)) => unsafe {
+            acc = small_columns(acc, (w, cw), rows, x, (q, cq));
+            acc = small_columns(acc, (q, None), rows, r, (w, cw));
+        },
+        None => unsafe {
+            acc = small_columns(acc, (w, cw), rows, x, (&mut [], None));
+            if let Some(c) = cw {
+                linalg::scale(w, c);
+            }
+        },
+    }
+    let mut lanes = [0.0f64; 4];
+    // SAFETY: `lanes` holds four f64.
+    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), acc) };
+    linalg::copy(out, &lanes);
+}
+
+/// acc + sum over the columns j of (c M[., j]) v_j (c = 1: M as it is), M
+/// (rows, 2 to 4, x v.len()) column-major, each column one vector, M only
+/// read; meanwhile `other` *= its factor, 4 `rows` values for each four
+/// columns of M (then the rest). The caller checks that M has `rows`
+/// values per column of v.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn small_columns(
+    mut acc: std::arch::x86_64::__m256d,
+    (m, c): (&[f64], Option<f64>),
+    rows: usize,
+    v: &[f64],
+    (other, co): Rescaled<'_>,
+) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::{
+        _mm256_add_pd, _mm256_loadu_pd, _mm256_maskload_pd, _mm256_mul_pd, _mm256_set1_pd,
+        _mm256_storeu_pd,
+    };
+    let mask = row_mask(rows);
+    let p = m.as_ptr();
+    let cv = c.map(|c| _mm256_set1_pd(c));
+    let ov = co.map(|c| _mm256_set1_pd(c));
+    let o = other.as_mut_ptr();
+    let mut scaled = 0;
+    let col = |j: usize| {
+        // SAFETY: masked to the `rows` values of column j (the caller's check).
+        let col = unsafe { _mm256_maskload_pd(p.add(j * rows), mask) };
+        match cv {
+            Some(cv) => _mm256_mul_pd(col, cv),
+            None => col,
+        }
+    };
+    let mut j = 0;
+    while j + 4 <= v.len() {
+        if let Some(ov) = ov {
+            if scaled + 4 * rows <= other.len() {
+                for k in 0..rows {
+                    // SAFETY: values scaled + 4 k .. + 4 < other.len().
+                    unsafe {
+                        let e = o.add(scaled + 4 * k);
+                        _mm256_storeu_pd(e, _mm256_mul_pd(_mm256_loadu_pd(e), ov));
+                    }
+                }
+                scaled += 4 * rows;
+            }
+        }
+        for t in 0..4 {
+            // SAFETY: j + t < v.len().
+            let vj = _mm256_set1_pd(unsafe { *v.get_unchecked(j + t) });
+            acc = _mm256_add_pd(acc, _mm256_mul_pd(col(j + t), vj));
+        }
+        j += 4;
+    }
+    for (j, &vj) in v.iter().enumerate().skip(j) {
+        acc = _mm256_add_pd(acc, _mm256_mul_pd(col(j), _mm256_set1_pd(vj)));
+    }
+    if let (Some(c), Some(rest)) = (co, other.get_mut(scaled..)) {
+        linalg::scale(rest, c);
+    }
+    acc
+}
+
 /// y = W^T x, with W (rows x cols) column-major, y (cols), x (rows): the
 /// results of [`linalg::gemv_t`] bit for bit. With `isa` AVX2: for more
 /// than four rows, up to twelve columns at a time, each column's four
@@ -884,6 +1183,67 @@ mod tests {
                 );
                 assert_eq!(bits(&got), bits(&want), "affine_pair a {r}x{c} {isa:?}");
                 assert_eq!(bits(&got_b), bits(&want_b), "affine_pair b {r}x{c} {isa:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn affine_rescaled_is_the_scaling_then_affine_bit_for_bit() {
+        // every block width and row tail of more than four rows, the one-
+        // vector shapes of two to four rows with whole groups of four
+        // columns and every tail, W and Q of different widths, each factor
+        // set or not, with and without init and Q, in every ISA
+        let mut rng = crate::rng::Rng::new(12);
+        let factors = [None, Some(0.7316), Some(1.0 + 1e-15)];
+        for &(r, c, cr) in &[
+            (100, 11, 11),
+            (3, 100, 100),
+            (3, 7, 5),
+            (2, 9, 4),
+            (4, 13, 13),
+            (1, 6, 6),
+            (5, 3, 3),
+            (37, 9, 2),
+            (64, 4, 4),
+            (43, 1, 1),
+            (3, 0, 3),
+        ] {
+            let w0: Vec<f64> = (0..r * c).map(|_| rng.normal()).collect();
+            let q0: Vec<f64> = (0..r * cr).map(|_| rng.normal()).collect();
+            let x: Vec<f64> = (0..c).map(|_| rng.normal()).collect();
+            let m: Vec<f64> = (0..cr).map(|_| rng.normal()).collect();
+            let b: Vec<f64> = (0..r).map(|_| rng.normal()).collect();
+            for isa in Isa::available() {
+                for (cw, cq) in factors
+                    .iter()
+                    .flat_map(|&a| factors.iter().map(move |&b| (a, b)))
+                {
+                    for (init, with_q) in
+                        [(Some(&b[..]), true), (None, true), (Some(&b[..]), false)]
+                    {
+                        let (mut w_want, mut q_want) = (w0.clone(), q0.clone());
+                        if let Some(f) = cw {
+                            linalg::scale(&mut w_want, f);
+                        }
+                        if let (Some(f), true) = (cq, with_q) {
+                            linalg::scale(&mut q_want, f);
+                        }
+                        let mut want = vec![f64::NAN; r];
+                        let qa = with_q.then_some((&q_want[..], &m[..]));
+                        with_isa!(isa, affine(isa, &mut want, init, &w_want, &x, qa));
+                        let (mut w, mut q) = (w0.clone(), q0.clone());
+                        let mut got = vec![f64::NAN; r];
+                        let qa = with_q.then_some(((&mut q[..], cq), &m[..]));
+                        with_isa!(
+                            isa,
+                            affine_rescaled(isa, &mut got, init, (&mut w, cw), &x, qa)
+                        );
+                        let what = format!("{r}x{c}+{cr} {isa:?} {cw:?} {cq:?} {with_q}");
+                        assert_eq!(bits(&got), bits(&want), "out {what}");
+                        assert_eq!(bits(&w), bits(&w_want), "W {what}");
+                        assert_eq!(bits(&q), bits(&q_want), "Q {what}");
+                    }
+                }
             }
         }
     }

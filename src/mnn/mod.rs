@@ -25,6 +25,7 @@ pub(crate) mod train;
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
+use crate::linalg;
 use crate::rng::Rng;
 pub use crate::spectral::NormMode;
 use crate::spectral::{self, PowerIteration};
@@ -157,6 +158,11 @@ impl MnnConfig {
         }
     }
 }
+
+/// The projection's rescaling of each layer's W and Q ([`Mnn::update`]),
+/// not yet applied: `[c_W, c_Q]` per layer, None where a matrix stays as it
+/// is.
+pub(crate) type Rescale = Vec<[Option<f64>; 2]>;
 
 /// One weight layer l (maps level l-1 to level l) with its power iterations.
 #[derive(Debug, Clone, PartialEq)]
@@ -340,11 +346,56 @@ impl Mnn {
         let Some(s) = self.target_norm else {
             return;
         };
+        self.power_steps_after_v(iterations);
+        let mode = self.cfg.norm;
+        for l in self.layers.iter_mut() {
+            let (sw, sq) = (l.pi_w.sigma(), l.pi_q.sigma());
+            spectral::rescale(&mut l.w, sw, s, mode);
+            spectral::rescale(&mut l.q, sq, s, mode);
+        }
+    }
+
+    /// [`Mnn::normalise_after_v`] with the rescaling left in `rescale` (one
+    /// entry per layer) instead of applied: for the next
+    /// [`Mnn::forward_rescaling`] or [`Mnn::apply_rescale`].
+    #[inline(always)]
+    pub(crate) fn normalise_after_v_deferred(&mut self, iterations: usize, rescale: &mut Rescale) {
+        let Some(s) = self.target_norm else {
+            return;
+        };
+        self.power_steps_after_v(iterations);
+        let mode = self.cfg.norm;
+        for (l, f) in self.layers.iter().zip(rescale.iter_mut()) {
+            *f = [l.pi_w.sigma(), l.pi_q.sigma()]
+                .map(|sigma| spectral::rescale_factor(sigma, s, mode));
+        }
+    }
+
+    /// No rescaling pending, for each layer (see [`Rescale`]).
+    pub(crate) fn no_rescale(&self) -> Rescale {
+        vec![[None; 2]; self.layers.len()]
+    }
+
+    /// Applies the rescaling left in `rescale` and clears it.
+    pub(crate) fn apply_rescale(&mut self, rescale: &mut Rescale) {
+        for (l, f) in self.layers.iter_mut().zip(rescale.iter_mut()) {
+            let [cw, cq] = std::mem::take(f);
+            for (m, c) in [(&mut l.w, cw), (&mut l.q, cq)] {
+                if let Some(c) = c {
+                    linalg::scale(m.as_mut_slice(), c);
+                }
+            }
+        }
+    }
+
+    /// The power-iteration steps of [`Mnn::normalise_after_v`].
+    #[inline(always)]
+    fn power_steps_after_v(&mut self, iterations: usize) {
         // spectral::project of every W and Q, their independent power
         // iterations interleaved step by step so that one matrix's chains of
         // dependent operations (reductions, square roots, divisions) overlap
         // the others'; each matrix sees the same operations as in `project`
-        let (mode, isa) = (self.cfg.norm, self.isa.training());
+        let isa = self.isa.training();
         for step in 0..iterations.max(1) {
             if step > 0 {
                 self.step_v_all();
@@ -360,11 +411,6 @@ impl Mnn {
                 l.pi_w.step_norm_u();
                 l.pi_q.step_norm_u();
             }
-        }
-        for l in self.layers.iter_mut() {
-            let (sw, sq) = (l.pi_w.sigma(), l.pi_q.sigma());
-            spectral::rescale(&mut l.w, sw, s, mode);
-            spectral::rescale(&mut l.q, sq, s, mode);
         }
     }
 

@@ -511,7 +511,12 @@ impl Mnn {
         g: &mut ParamSet,
     ) -> f64 {
         match opt {
-            Optimizer::Sgd => self.train_sample(t, lr, lr_memory),
+            Optimizer::Sgd => {
+                let mut rescale = self.no_rescale();
+                let sq = self.train_sample(t, lr, lr_memory, &mut rescale);
+                self.apply_rescale(&mut rescale);
+                sq
+            }
             Optimizer::Adam(_) => with_isa!(self.isa, {
                 self.forward();
                 let sq = self.backward(t);

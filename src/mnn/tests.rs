@@ -130,11 +130,13 @@ fn train_steps(net: &mut Mnn, rows: usize, mut each: impl FnMut(&Mnn, usize)) {
     let (n_in, n_out) = (net.cfg.n_inputs, net.cfg.n_outputs);
     let (x, y) = toy_data(rows, n_in, n_out, 9);
     net.reset();
+    let mut rescale = net.no_rescale();
     for k in 0..rows {
         net.x.copy_from_slice(&x[k * n_in..(k + 1) * n_in]);
         net.forward();
         net.backward(&y[k * n_out..(k + 1) * n_out]);
-        net.update(LR, 1e-4);
+        net.update(LR, 1e-4, &mut rescale);
+        net.apply_rescale(&mut rescale);
         each(net, k);
     }
 }
@@ -261,6 +263,62 @@ fn training_is_bitwise_deterministic() {
     );
     assert_eq!(p1, p2);
     assert!(l1[2] < l1[0], "training should reduce the loss: {l1:?}");
+}
+
+#[test]
+fn epochs_rescale_in_the_next_forward_step_with_the_bits_of_rescaling_at_once() {
+    // fit_epoch leaves each update's rescaling of W and Q to the next
+    // sample's forward step (and applies the last at the end): the same
+    // bits as rescaling right after each update, in every ISA, for the
+    // 11-100-3 network and a deeper one, in both modes
+    for (hidden, norm, n_in) in [
+        (vec![100], NormMode::Exact, 11),
+        (vec![30, 20], NormMode::Clip, 5),
+        (vec![9], NormMode::Exact, 5),
+    ] {
+        let (x, y) = toy_data(240, n_in, 3, 4);
+        let segments = [100, 90, 50];
+        for isa in Isa::available() {
+            let mut c = cfg(hidden.clone(), Some(0.9), norm, true);
+            c.n_inputs = n_in;
+            let mut fit = Mnn::new(c).unwrap();
+            fit.isa = isa;
+            let mut hand = fit.clone();
+            fit.fit_epoch(&x, &y, 240, &segments, 1e-2, 1e-3, false, 0)
+                .unwrap();
+            let mut rescale = hand.no_rescale();
+            let mut k = 0;
+            for &len in &segments {
+                hand.reset();
+                for _ in 0..len {
+                    hand.x.copy_from_slice(&x[k * n_in..(k + 1) * n_in]);
+                    with_isa!(isa, {
+                        hand.forward();
+                        hand.backward(&y[k * 3..(k + 1) * 3]);
+                        hand.update(1e-2, 1e-3, &mut rescale);
+                        hand.apply_rescale(&mut rescale);
+                    });
+                    k += 1;
+                }
+            }
+            let bits = |n: &Mnn| -> Vec<u64> {
+                n.layers
+                    .iter()
+                    .flat_map(|l| {
+                        l.w.iter()
+                            .chain(l.q.iter())
+                            .chain(l.b.iter())
+                            .chain(l.pi_w.u.iter())
+                    })
+                    .chain(n.a.iter().flat_map(|a| a.iter()))
+                    .chain(n.c.iter())
+                    .map(|v| v.to_bits())
+                    .collect()
+            };
+            assert_eq!(bits(&fit), bits(&hand), "{hidden:?} {norm:?} {isa:?}");
+            assert_eq!(fit, hand, "{hidden:?} {norm:?} {isa:?}");
+        }
+    }
 }
 
 #[test]
@@ -609,10 +667,38 @@ fn time_parts_of_a_training_step() {
         }
     });
     println!("step_v {sv:.3} norm_v {nv:.3} step_u {su:.3} (output layer {su1:.3}) norm_u {nu:.3} sigma+rescale {rs:.3}");
+    let mut pend = net.no_rescale();
+    let sep = time(&mut || {
+        for i in 0..n {
+            net.x.copy_from_slice(&x[i * 11..(i + 1) * 11]);
+            with_isa!(isa, {
+                net.apply_rescale(&mut pend);
+                net.forward();
+                let sq = net.backward(&y[i * 3..(i + 1) * 3]);
+                if sq.is_finite() {
+                    net.update(1e-5, 1e-5, &mut pend);
+                }
+            });
+        }
+    });
+    let fused = time(&mut || {
+        for i in 0..n {
+            net.x.copy_from_slice(&x[i * 11..(i + 1) * 11]);
+            with_isa!(isa, {
+                net.forward_rescaling(&mut pend);
+                let sq = net.backward(&y[i * 3..(i + 1) * 3]);
+                if sq.is_finite() {
+                    net.update(1e-5, 1e-5, &mut pend);
+                }
+            });
+        }
+    });
+    println!("step with the rescaling a pass of its own {sep:.3} us, in the next forward step {fused:.3} us");
+    let mut rescale = net.no_rescale();
     let all = time(&mut || {
         for i in 0..n {
             net.x.copy_from_slice(&x[i * 11..(i + 1) * 11]);
-            net.train_sample(&y[i * 3..(i + 1) * 3], 1e-5, 1e-5);
+            net.train_sample(&y[i * 3..(i + 1) * 3], 1e-5, 1e-5, &mut rescale);
         }
     });
     println!("forward {f:.3} backward {b:.3} update {u:.3} normalise {s:.3} us; sum {:.3}, train_sample {all:.3} ({k})", f + b + u + s);

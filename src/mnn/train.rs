@@ -16,7 +16,7 @@
 //! projected onto the spectral-norm constraint.
 
 use super::kernels::{gemv_t, ger, with_isa};
-use super::{Mnn, Optimizer, ParamSet};
+use super::{Mnn, Optimizer, ParamSet, Rescale};
 use crate::error::{check_finite, Error, Result};
 
 /// Checks that `segments` are positive and sum to `total`.
@@ -111,14 +111,17 @@ impl Mnn {
     }
 
     /// SGD step with the gradients of the last [`Mnn::backward`], then the
-    /// projection of W and Q.
+    /// projection of W and Q, its rescaling left in `rescale`
+    /// ([`Mnn::normalise_after_v_deferred`]) for the next training forward
+    /// step to apply in its pass over the weights
+    /// ([`Mnn::forward_rescaling`]), so that it is not a pass of its own.
     #[inline(always)]
-    pub(crate) fn update(&mut self, lr: f64, lr_memory: f64) {
+    pub(crate) fn update(&mut self, lr: f64, lr_memory: f64, rescale: &mut Rescale) {
         if self.target_norm.is_some() {
             // the weights' SGD step and v = W^T u of the projection's power
             // iteration in one pass (the same results as one after the other)
             self.update_weights::<true>(lr, lr_memory);
-            self.normalise_after_v(self.cfg.power_iterations);
+            self.normalise_after_v_deferred(self.cfg.power_iterations, rescale);
         } else {
             self.update_plain(lr, lr_memory);
         }
@@ -214,20 +217,36 @@ impl Mnn {
     }
 
     /// Forward, backward and (when the error is finite) the update for one
-    /// sample whose input is in `self.x`; returns |y_k - t_k|^2.
+    /// sample whose input is in `self.x`; returns |y_k - t_k|^2. The
+    /// forward step first applies the rescaling pending in `rescale`, and the
+    /// update leaves its own there ([`Mnn::update`]): the caller
+    /// applies the last one ([`Mnn::apply_rescale`]) before the weights are
+    /// read by anything else.
     #[inline(always)]
-    fn train_sample_impl(&mut self, t: &[f64], lr: f64, lr_memory: f64) -> f64 {
-        self.forward();
+    fn train_sample_impl(
+        &mut self,
+        t: &[f64],
+        lr: f64,
+        lr_memory: f64,
+        rescale: &mut Rescale,
+    ) -> f64 {
+        self.forward_rescaling(rescale);
         let sq = self.backward(t);
         if sq.is_finite() {
-            self.update(lr, lr_memory);
+            self.update(lr, lr_memory, rescale);
         }
         sq
     }
 
     /// [`Mnn::train_sample_impl`] in the fastest build this CPU runs.
-    pub(crate) fn train_sample(&mut self, t: &[f64], lr: f64, lr_memory: f64) -> f64 {
-        with_isa!(self.isa, self.train_sample_impl(t, lr, lr_memory))
+    pub(crate) fn train_sample(
+        &mut self,
+        t: &[f64],
+        lr: f64,
+        lr_memory: f64,
+        rescale: &mut Rescale,
+    ) -> f64 {
+        with_isa!(self.isa, self.train_sample_impl(t, lr, lr_memory, rescale))
     }
 
     /// One training epoch over row-major `x` (rows x N_0) and `y`
@@ -308,7 +327,11 @@ impl Mnn {
             Optimizer::Adam(_) => Some(ParamSet::zeros_like(self)),
         };
         let mut total = 0.0;
-        for &seg in &order {
+        // each SGD update's rescaling of W and Q is applied by the next
+        // sample's forward step, the last one here once the loop ends
+        let mut rescale = self.no_rescale();
+        let mut diverged = None;
+        'segments: for &seg in &order {
             let (Some(&start), Some(&len)) = (starts.get(seg), segments.get(seg)) else {
                 continue;
             };
@@ -323,13 +346,18 @@ impl Mnn {
                 self.x.copy_from_slice(xk);
                 let sq = match grad.as_mut() {
                     Some(g) => self.train_sample_opt(tk, lr, lr_memory, opt, g),
-                    None => self.train_sample(tk, lr, lr_memory),
+                    None => self.train_sample(tk, lr, lr_memory, &mut rescale),
                 };
                 if !sq.is_finite() {
-                    return Err(Error::Diverged { epoch, sample: k });
+                    diverged = Some(k);
+                    break 'segments;
                 }
                 total += sq;
             }
+        }
+        self.apply_rescale(&mut rescale);
+        if let Some(sample) = diverged {
+            return Err(Error::Diverged { epoch, sample });
         }
         if !total.is_finite() || !self.params_finite() {
             return Err(Error::Diverged {
