@@ -101,10 +101,15 @@ impl Layers for Rescaling<'_> {
 
     #[inline(always)]
     fn affine(&mut self, isa: Isa, l: usize, out: &mut [f64], x: &[f64], mem: &[f64]) {
-        let (Some(layer), Some(f)) = (self.layers.get_mut(l), self.rescale.get_mut(l)) else {
+        let Some(layer) = self.layers.get_mut(l) else {
             return;
         };
-        let [cw, cq] = std::mem::take(f);
+        // (a layer without an entry has nothing pending)
+        let [cw, cq] = self
+            .rescale
+            .get_mut(l)
+            .map(std::mem::take)
+            .unwrap_or_default();
         affine_rescaled(
             isa,
             out,

@@ -503,12 +503,12 @@ pub(crate) type Rescaled<'a> = (&'a mut [f64], Option<f64>);
 /// projection's rescaling left to the training step that reads the weights
 /// next).
 ///
-/// Rows past four run in register blocks as [`affine`]'s, each value
-/// scaled, stored and multiplied while in a register. With `isa` AVX2 and
-/// two to four rows, each column is one vector scaled in a register, and
-/// the scaled values are stored four columns at a time, in the gaps of the
-/// chain of additions those rows are. Otherwise (AVX-512, which training
-/// does not run in) the scaling and then [`affine`].
+/// With `isa` AVX2: rows past four in register blocks as [`affine`]'s,
+/// each value scaled, stored and multiplied while in a register; two to
+/// four rows (one chain of additions per row) with the columns scaled in a
+/// register or read back scaled, and each matrix's scaled values stored
+/// during the other's chain. Otherwise (portable, and AVX-512, which
+/// training does not run in) the scaling and then [`affine`].
 #[inline(always)]
 pub(crate) fn affine_rescaled(
     isa: Isa,
