@@ -280,15 +280,8 @@ impl Mnn {
     /// own state (training, in [`Isa::training`]).
     #[inline(always)]
     pub(crate) fn forward(&mut self) {
-        forward_parts(
-            self.isa.training(),
-            &mut &self.layers[..],
-            &self.a,
-            &self.c,
-            self.cfg.output_memory,
-            &mut self.state,
-            self.x.as_slice(),
-        );
+        // nothing pending (an empty `Rescale` allocates nothing)
+        self.forward_rescaling(&mut Rescale::new());
     }
 
     /// [`Mnn::forward`] with each W and Q first rescaled by the factors an

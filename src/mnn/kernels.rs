@@ -503,12 +503,13 @@ pub(crate) type Rescaled<'a> = (&'a mut [f64], Option<f64>);
 /// projection's rescaling left to the training step that reads the weights
 /// next).
 ///
-/// With `isa` AVX2: rows past four in register blocks as [`affine`]'s,
-/// each value scaled, stored and multiplied while in a register; two to
-/// four rows (one chain of additions per row) with the columns scaled in a
-/// register or read back scaled, and each matrix's scaled values stored
-/// during the other's chain. Otherwise (portable, and AVX-512, which
-/// training does not run in) the scaling and then [`affine`].
+/// Without a factor set, [`affine`] itself. With `isa` AVX2: rows past
+/// four in register blocks as [`affine`]'s, each value scaled, stored and
+/// multiplied while in a register; two to four rows (one chain of additions
+/// per row) with the columns scaled in a register or read back scaled, and
+/// each matrix's scaled values stored during the other's chain. Otherwise
+/// (portable, and AVX-512, which training does not run in) the scaling and
+/// then [`affine`].
 #[inline(always)]
 pub(crate) fn affine_rescaled(
     isa: Isa,
@@ -518,6 +519,10 @@ pub(crate) fn affine_rescaled(
     x: &[f64],
     q: Option<(Rescaled<'_>, &[f64])>,
 ) {
+    if cw.is_none() && q.as_ref().is_none_or(|((_, cq), _)| cq.is_none()) {
+        // nothing to scale: the product alone
+        return affine(isa, out, init, w, x, q.map(|((q, _), r)| (&*q, r)));
+    }
     let rows = out.len();
     let fits = w.len() >= rows * x.len()
         && init.is_none_or(|b| b.len() >= rows)

@@ -174,6 +174,25 @@ pub(crate) struct Layer {
     pub(crate) pi_q: PowerIteration,
 }
 
+impl Layer {
+    /// The factors [`spectral::rescale`] would multiply W and Q by after
+    /// their power iterations' last step (toward norm `s`).
+    #[inline(always)]
+    fn rescale_factors(&self, s: f64, mode: NormMode) -> [Option<f64>; 2] {
+        [self.pi_w.sigma(), self.pi_q.sigma()].map(|sigma| spectral::rescale_factor(sigma, s, mode))
+    }
+
+    /// W *= c_W and Q *= c_Q, each where its factor is set.
+    #[inline(always)]
+    fn rescale(&mut self, [cw, cq]: [Option<f64>; 2]) {
+        for (m, c) in [(&mut self.w, cw), (&mut self.q, cq)] {
+            if let Some(c) = c {
+                linalg::scale(m.as_mut_slice(), c);
+            }
+        }
+    }
+}
+
 /// Memory and activations of the network between steps (the part that is
 /// reset at a segment start), plus the per-step buffers of training. A step
 /// reads its previous activations n^l_{k-1} and output y_{k-1} from `n` and
@@ -322,9 +341,15 @@ impl Mnn {
     /// the plain MNN).
     #[inline(always)]
     pub(crate) fn normalise(&mut self, iterations: usize) {
-        if self.target_norm.is_some() {
-            self.step_v_all();
-            self.normalise_after_v(iterations);
+        let Some(s) = self.target_norm else {
+            return;
+        };
+        self.step_v_all();
+        self.power_steps_after_v(iterations);
+        let mode = self.cfg.norm;
+        for l in self.layers.iter_mut() {
+            let f = l.rescale_factors(s, mode);
+            l.rescale(f);
         }
     }
 
@@ -339,24 +364,9 @@ impl Mnn {
     }
 
     /// [`Mnn::normalise`] once quarter 1 of its first power-iteration step
-    /// (v = W^T u of every W and Q) is done: [`Mnn::update`] computes it in
-    /// the SGD step's pass over the weights.
-    #[inline(always)]
-    pub(crate) fn normalise_after_v(&mut self, iterations: usize) {
-        let Some(s) = self.target_norm else {
-            return;
-        };
-        self.power_steps_after_v(iterations);
-        let mode = self.cfg.norm;
-        for l in self.layers.iter_mut() {
-            let (sw, sq) = (l.pi_w.sigma(), l.pi_q.sigma());
-            spectral::rescale(&mut l.w, sw, s, mode);
-            spectral::rescale(&mut l.q, sq, s, mode);
-        }
-    }
-
-    /// [`Mnn::normalise_after_v`] with the rescaling left in `rescale` (one
-    /// entry per layer) instead of applied: for the next
+    /// (v = W^T u of every W and Q) is done ([`Mnn::update`] computes it in
+    /// the SGD step's pass over the weights), with the rescaling left in
+    /// `rescale` (one entry per layer) instead of applied: for the next
     /// [`Mnn::forward_rescaling`] or [`Mnn::apply_rescale`].
     #[inline(always)]
     pub(crate) fn normalise_after_v_deferred(&mut self, iterations: usize, rescale: &mut Rescale) {
@@ -366,8 +376,7 @@ impl Mnn {
         self.power_steps_after_v(iterations);
         let mode = self.cfg.norm;
         for (l, f) in self.layers.iter().zip(rescale.iter_mut()) {
-            *f = [l.pi_w.sigma(), l.pi_q.sigma()]
-                .map(|sigma| spectral::rescale_factor(sigma, s, mode));
+            *f = l.rescale_factors(s, mode);
         }
     }
 
@@ -379,16 +388,12 @@ impl Mnn {
     /// Applies the rescaling left in `rescale` and clears it.
     pub(crate) fn apply_rescale(&mut self, rescale: &mut Rescale) {
         for (l, f) in self.layers.iter_mut().zip(rescale.iter_mut()) {
-            let [cw, cq] = std::mem::take(f);
-            for (m, c) in [(&mut l.w, cw), (&mut l.q, cq)] {
-                if let Some(c) = c {
-                    linalg::scale(m.as_mut_slice(), c);
-                }
-            }
+            l.rescale(std::mem::take(f));
         }
     }
 
-    /// The power-iteration steps of [`Mnn::normalise_after_v`].
+    /// The power-iteration steps of [`Mnn::normalise`] after its first
+    /// quarter 1.
     #[inline(always)]
     fn power_steps_after_v(&mut self, iterations: usize) {
         // spectral::project of every W and Q, their independent power
