@@ -137,3 +137,20 @@ def test_points_just_off_the_equatorial_plane_near_the_centre():
     assert np.isfinite(lla).all() and lla[0, 0] < 0
     on_plane = geodesy.ecef_to_geodetic(p * [1, 1, 0])
     np.testing.assert_allclose(lla[0, 2], on_plane[0, 2], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", GLOBAL + LOCAL)
+def test_an_ellipsoid_too_round_for_vermeille_is_finite(name):
+    # a case the property test above found: f = 8.8e-146 just off the centre
+    # on the polar axis gave NaN (Vermeille's root underflowed to 0 / 0)
+    ell = Ellipsoid(33396367408887.0, float.fromhex("0x1.19f88f6b4517fp-482"))
+    tiny = float.fromhex("0x1.03e3c1ca9f332p-136")
+    if name.startswith("geodetic"):
+        points = np.array([[90.0, 0.0, tiny], [12.5, -63.4, 5e2]])
+    else:
+        points = np.array([[0.0, 0.0, tiny], [1e3, -2e3, 5e2]])
+    out = _call(name, points, (0.0, 0.0, 0.0), ell)
+    assert np.isfinite(out).all(), out
+    if name == "ecef_to_geodetic":
+        sphere = geodesy.ecef_to_geodetic(points, ellipsoid=Ellipsoid(ell.a, 0.0))
+        np.testing.assert_allclose(out, sphere, rtol=0, atol=1e-9)

@@ -303,12 +303,12 @@ impl Conversion {
     /// [`Conversion::validates_in_pass`], returns whether the input was valid.
     fn convert(&self, input: &[[f64; 3]], out: &mut [[f64; 3]], threads: Option<usize>) -> bool {
         let unit_per_rad = self.unit.rad_to_unit(1.0);
-        let (a, e2) = (self.ell.a, self.ell.e2());
+        let a = self.ell.a;
         // The same bound as `check` (whose input is never geodetic here):
         // NaN fails the comparison.
         let limit = MAX_METRES;
         match (self.transform, self.frame) {
-            (Transform::EcefToGeodetic, _) if e2 == 0.0 => par_map(
+            (Transform::EcefToGeodetic, _) if self.ell.is_spherical() => par_map(
                 input,
                 out,
                 threads,

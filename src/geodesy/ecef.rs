@@ -51,10 +51,10 @@ pub fn geodetic_to_ecef(lat: f64, lon: f64, h: f64, ell: &Ellipsoid) -> [f64; 3]
 /// (`z = 0`) and the centre are all handled (the centre gives `lat = 90 deg,
 /// h = -b`).
 pub fn ecef_to_geodetic(x: f64, y: f64, z: f64, ell: &Ellipsoid) -> [f64; 3] {
-    let e2 = ell.e2();
-    if e2 == 0.0 {
+    if ell.is_spherical() {
         return sphere_to_geodetic(x, y, z, ell.a);
     }
+    let e2 = ell.e2();
     match outside_evolute(x, y, z, ell.a, e2) {
         (lla, true) => lla,
         _ => near_centre(x, y, z, ell.a, e2),

@@ -46,6 +46,14 @@ pub const MAX_METRES: f64 = 1e20;
 /// Smallest accepted semi-major axis, metres.
 pub const MIN_SEMI_MAJOR_AXIS: f64 = 1.0;
 
+/// `e^2` below which ECEF -> geodetic takes an ellipsoid as its sphere
+/// ([`Ellipsoid::is_spherical`]). Vermeille's quantities underflow there (for
+/// f = 9e-146, `e^4 q` and `r^3` near the polar axis are 0, and his root is 0 /
+/// 0), while the sphere's latitude and height differ from the ellipsoid's by
+/// at most about `e^2` rad and `e^2 a`: below 1e-40 rad and 1e-40 a, far
+/// below the rounding of either.
+pub const SPHERICAL_E2: f64 = 1e-40;
+
 /// An ellipsoid of revolution given by its semi-major axis `a` (metres) and
 /// flattening `f` (`f = 0` is a sphere of radius `a`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -83,6 +91,12 @@ impl Ellipsoid {
     /// First eccentricity squared `e^2 = f (2 - f)`.
     pub fn e2(&self) -> f64 {
         self.f * (2.0 - self.f)
+    }
+
+    /// Whether ECEF -> geodetic takes this ellipsoid as its sphere of radius
+    /// `a`: `e^2` below [`SPHERICAL_E2`].
+    pub fn is_spherical(&self) -> bool {
+        self.e2() < SPHERICAL_E2
     }
 
     /// Prime-vertical radius of curvature `N(lat) = a / sqrt(1 - e^2 sin^2 lat)`, metres.

@@ -142,6 +142,55 @@ fn poles_equator_and_centre_have_no_nan() {
     }
 }
 
+#[test]
+fn ellipsoids_too_round_for_vermeille_are_their_spheres() {
+    // f = 8.8e-146 near the polar axis gave NaN (e^4 q and r^3 underflow to
+    // 0 and Vermeille's root to 0 / 0): such ellipsoids are taken as their
+    // spheres, and just above the threshold the ellipsoid path agrees with
+    // the sphere to its rounding
+    let a = 33_396_367_408_887.0;
+    let found = (0.0, 0.0, f64::from_bits(0x3770_3e3c_1ca9_f332));
+    for f in [
+        8.820_769_517_262_45e-146,
+        1e-300,
+        5e-324,
+        1e-60,
+        4e-41,
+        6e-41,
+        1e-30,
+    ] {
+        for ell in [Ellipsoid { a, f }, Ellipsoid { a: 6_378_137.0, f }] {
+            let sphere = Ellipsoid::sphere(ell.a);
+            assert_eq!(ell.is_spherical(), ell.e2() < SPHERICAL_E2);
+            for (x, y, z) in [
+                found,
+                (0.0, 0.0, 1e-300),
+                (1e-41, 0.0, 1e-41),
+                (1e3, -2e3, 5e2),
+                (ell.a, 0.0, 0.0),
+                (0.3 * ell.a, 0.4 * ell.a, 0.5 * ell.a),
+            ] {
+                let got = ecef_to_geodetic(x, y, z, &ell);
+                let want = ecef_to_geodetic(x, y, z, &sphere);
+                assert!(
+                    got.iter().all(|v| v.is_finite()),
+                    "f {f} a {}: {x} {y} {z}: {got:?}",
+                    ell.a
+                );
+                let r = (x * x + y * y + z * z).sqrt();
+                if !ell.is_spherical() && r < 1e3 * ell.e2() * ell.a {
+                    // around the evolute an ellipsoid's normals are not a
+                    // sphere's, however round it is
+                    continue;
+                }
+                assert_abs_diff_eq!(got[0], want[0], epsilon = 1e-15);
+                assert_abs_diff_eq!(got[1], want[1], epsilon = 1e-15);
+                assert_abs_diff_eq!(got[2], want[2], epsilon = 1e-15 * ell.a);
+            }
+        }
+    }
+}
+
 /// Distance from (rho, z) to the meridian ellipse: a grid search refined by
 /// ternary search around the best grid point.
 fn distance_to_ellipse(rho: f64, z: f64, ell: &Ellipsoid) -> f64 {
